@@ -1,0 +1,198 @@
+"""The ``adaptive-slam`` command.
+
+Sub-commands:
+- ``slam2d``: the 2D ICP SLAM on a log; flags are shortcuts for keys of the Hydra config
+  ``conf/slam2d.yaml`` and any further ``key=value`` argument overrides that config.
+- ``icp-ab``: the AGV paper's A/B scan-matching experiment on the simulated room.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+from adaptive_slam.errors import AdaptiveSlamError
+
+log = logging.getLogger("adaptive_slam")
+
+
+def _compose(config_name: str, overrides: list[str]) -> dict[str, Any]:
+    """Compose ``conf/<config_name>.yaml`` with Hydra and return it as a plain dict."""
+    from hydra import compose, initialize_config_module
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        with initialize_config_module("adaptive_slam.conf", version_base="1.3"):
+            cfg = compose(config_name, overrides=overrides)
+    except (HydraException, OmegaConfBaseException) as exc:
+        raise AdaptiveSlamError(f"config: {exc}") from None
+    container = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(container, dict)
+    return {str(k): v for k, v in container.items()}
+
+
+def _slam2d_overrides(args: argparse.Namespace) -> list[str]:
+    mapping = {
+        "log": args.log,
+        "out": args.out,
+        "reference": args.reference,
+        "relations": args.relations,
+        "slam.tracking.variant": args.variant,
+        "slam.tracking.mode": args.mode,
+        "slam.loop_closure.enabled": args.loop_closure,
+        "slam.tracking.use_odometry": args.use_odometry if args.use_odometry else None,
+        "view": True if args.view else None,
+        "snapshot_every": args.snapshot_every,
+        "lenient": True if args.lenient else None,
+        "progress": False if args.no_progress else None,
+        "slam.scan_filter.max_range_m": args.max_range,
+    }
+    out = []
+    for key, value in mapping.items():
+        if value is None:
+            continue
+        if isinstance(value, bool):
+            value = str(value).lower()
+        elif isinstance(value, str):
+            value = json.dumps(value)  # quoted, so paths with '=' or ':' stay strings
+        out.append(f"{key}={value}")
+    return out + list(args.overrides)
+
+
+def load_log(spec: str, *, lenient: bool = False, seed: int = 0) -> Any:
+    """Read a scan log: a path (CARMEN, RPLIDAR CSV or folder) or ``sim:hallway`` / ``sim:room``."""
+    from adaptive_slam.datasets import ScanLog, read_scan_log
+
+    if spec.startswith("sim:"):
+        from adaptive_slam.sim import make_room, make_room_and_hallway, simulate_run
+
+        worlds = {"hallway": make_room_and_hallway, "room": make_room}
+        name = spec[4:]
+        if name not in worlds:
+            raise AdaptiveSlamError(f"log {spec!r}: unknown simulated world; use sim:hallway or sim:room")
+        run = simulate_run(worlds[name](seed), seed=seed)
+        return ScanLog(scans=run.scans, path=Path(spec))
+    return read_scan_log(spec, lenient=lenient)
+
+
+def load_reference(spec: str, scan_log: Any) -> Any:
+    """A reference trajectory: ``log`` (the input's pose fields), a TUM/KITTI file, or a log."""
+    from adaptive_slam.datasets import read_scan_log
+    from adaptive_slam.errors import InputFormatError
+    from adaptive_slam.geometry.trajectory import read_trajectory
+
+    if spec == "log":
+        ref = scan_log.logged_trajectory()
+        if ref is None:
+            raise AdaptiveSlamError(f"--reference log: {scan_log.path} has no pose fields")
+        return ref
+    path = Path(spec)
+    if not path.exists():
+        raise InputFormatError(path, None, "reference file not found")
+    if path.suffix.lower() in (".tum", ".txt", ".kitti", ".csv"):
+        return read_trajectory(path)
+    ref = read_scan_log(path).logged_trajectory()
+    if ref is None:
+        raise InputFormatError(path, None, "log has no pose fields to use as reference")
+    return ref
+
+
+def cmd_slam2d(args: argparse.Namespace) -> int:
+    """Run the 2D SLAM and write its outputs."""
+    from adaptive_slam.config_build import build_dataclass
+    from adaptive_slam.datasets import read_relations
+    from adaptive_slam.slam2d.config import Slam2DConfig
+    from adaptive_slam.slam2d.run import run_slam2d, write_outputs
+    from adaptive_slam.slam2d.viewer import SlamViewer
+
+    cfg = _compose("slam2d", _slam2d_overrides(args))
+    slam_cfg = build_dataclass(Slam2DConfig, cfg.pop("slam"), prefix="slam")
+    scan_log = load_log(str(cfg["log"]), lenient=bool(cfg["lenient"]), seed=int(cfg["seed"]))
+    reference = load_reference(str(cfg["reference"]), scan_log) if cfg["reference"] else None
+    relations = read_relations(cfg["relations"]) if cfg["relations"] else None
+    out = Path(str(cfg["out"]))
+    viewer = None
+    if cfg["view"] or int(cfg["snapshot_every"]) > 0:
+        every = int(cfg["snapshot_every"]) or 5
+        snap = out / "snapshots" if int(cfg["snapshot_every"]) > 0 else None
+        viewer = SlamViewer(interactive=bool(cfg["view"]), snapshot_dir=snap, every=every)
+    run = run_slam2d(
+        scan_log,
+        slam_cfg,
+        reference=reference,
+        relations=relations,
+        viewer=viewer,
+        progress=bool(cfg["progress"]) and sys.stderr.isatty(),
+    )
+    if viewer is not None:
+        run.metrics["n_snapshots"] = viewer.n_snapshots
+        viewer.close()
+    paths = write_outputs(run, out, reference)
+    keys = ("n_scans", "n_skipped_scans", "scans_per_second", "n_loop_closures", "ate_rmse_m",
+            "relations_trans_mean_m", "relations_rot_mean_deg")
+    summary = {k: run.metrics[k] for k in keys if k in run.metrics}
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+def cmd_icp_ab(args: argparse.Namespace) -> int:
+    """The paper's A/B experiment: print the per-variant table and write ab_results.json."""
+    from adaptive_slam.atomic import write_json
+    from adaptive_slam.icp2d.experiment import ab_experiment, format_ab_table
+
+    rows = ab_experiment(seed=args.seed, repeats=args.repeats)
+    print(format_ab_table(rows))
+    if args.out:
+        write_json(Path(args.out) / "ab_results.json", rows)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``adaptive-slam`` command."""
+    parser = argparse.ArgumentParser(prog="adaptive-slam", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("slam2d", help="2D ICP SLAM on a laser log")
+    p.add_argument("--log", help="CARMEN log (.log/.gz), RPLIDAR CSV or folder, or sim:hallway")
+    p.add_argument("--out", help="output directory")
+    p.add_argument("--reference", help="reference trajectory (TUM/KITTI, a log, or 'log')")
+    p.add_argument("--relations", help="Freiburg .relations file")
+    p.add_argument("--variant", choices=["svd", "gn_p2p", "gn_p2pl"])
+    p.add_argument("--mode", choices=["scan2scan", "scan2map"])
+    p.add_argument("--loop-closure", dest="loop_closure", action="store_true", default=None)
+    p.add_argument("--no-loop-closure", dest="loop_closure", action="store_false")
+    p.add_argument("--use-odometry", action="store_true", help="odometry as the initial guess")
+    p.add_argument("--max-range", type=float, help="drop ranges at or beyond this (m)")
+    p.add_argument("--view", action="store_true", help="live window")
+    p.add_argument("--snapshot-every", type=int, help="headless PNG snapshot every N scans")
+    p.add_argument("--lenient", action="store_true", help="skip and count malformed lines")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. slam.map_filter.d_min_m=0.05")
+    p.set_defaults(func=cmd_slam2d)
+    a = sub.add_parser("icp-ab", help="the AGV paper's A/B scan-matching experiment")
+    a.add_argument("--seed", type=int, default=0)
+    a.add_argument("--repeats", type=int, default=20, help="timing repetitions per variant")
+    a.add_argument("--out", help="directory for ab_results.json")
+    a.set_defaults(func=cmd_icp_ab)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: parse, run, and turn the project's errors into a message and exit code 2."""
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except AdaptiveSlamError as exc:
+        print(f"adaptive-slam: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

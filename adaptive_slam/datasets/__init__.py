@@ -1,0 +1,42 @@
+"""2D laser datasets: CARMEN logs, RPLIDAR CSV scans and Freiburg relations files.
+
+``read_scan_log`` picks the reader from the path: a directory is a folder of RPLIDAR CSV scans (one
+scan per file), a ``.csv`` file an RPLIDAR CSV, anything else (``.log``, ``.clf``, ``.gz``, …) a
+CARMEN log.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from adaptive_slam.datasets.carmen import read_carmen
+from adaptive_slam.datasets.log import ScanLog
+from adaptive_slam.datasets.relations import Relations, read_relations, write_relations
+from adaptive_slam.datasets.rplidar_csv import read_rplidar_csv, read_rplidar_folder
+from adaptive_slam.datasets.scan import LaserScan
+
+__all__ = [
+    "LaserScan",
+    "Relations",
+    "ScanLog",
+    "read_carmen",
+    "read_relations",
+    "read_rplidar_csv",
+    "read_rplidar_folder",
+    "read_scan_log",
+    "write_relations",
+]
+
+
+def read_scan_log(path: str | Path, *, lenient: bool = False) -> ScanLog:
+    """Read a 2D laser log, choosing the reader from the path (see the module docstring).
+
+    ``lenient`` is passed on: malformed lines are skipped and counted instead of raising
+    ``InputFormatError``. The suffix test is case-insensitive.
+    """
+    path = Path(path)
+    if path.is_dir():
+        return read_rplidar_folder(path, lenient=lenient)
+    if path.suffix.lower() == ".csv":
+        return read_rplidar_csv(path, lenient=lenient)
+    return read_carmen(path, lenient=lenient)

@@ -1,0 +1,201 @@
+"""Correlative scan matching on a multi-resolution grid (Olson 2009; Cartographer's and Karto's
+global initial alignment), for motions too large for a local ICP.
+
+The target is rasterised into a likelihood field L (exp(−d²/2σ²) of the distance d to the nearest
+target point) at a fine resolution. A coarse level stores, for each cell, the maximum of L over the
+block of fine offsets it stands for, so a coarse score is an upper bound of every fine score below it
+(the branch-and-bound argument). All rotations of the window are scored exhaustively on the coarse
+level in one vectorised gather; coarse candidates are then refined in descending order of their bound
+until the bound falls below the best fine score, which makes the result the exact maximum of the fine
+search. Written here because no maintained Python library offers a 2D correlative matcher.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+
+from adaptive_slam.errors import RegistrationError
+from adaptive_slam.geometry.se2 import pose
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CorrelativeOptions:
+    """Search window and grid: ``window_xy_m`` (± metres around the initial guess),
+    ``window_theta_rad`` (± radians), ``angular_step_rad``, ``resolution_m`` (fine grid),
+    ``coarse_factor`` (fine cells per coarse cell along each axis), ``sigma_m`` (likelihood-field
+    width), ``max_points`` (source points are subsampled evenly to at most this many) and
+    ``max_range_m`` (callers crop source and target to this distance from the sensor, so that
+    long-range outdoor scans do not make the grid huge). ``prior_sigma_*``: the score is multiplied
+    by exp(−½(|Δt|²/σ_xy² + Δθ²/σ_θ²)) of the offset from the initial guess, so that among equally
+    good alignments (a corridor, a symmetric room) the one nearest the prediction wins, as in
+    Cartographer's real-time correlative matcher; ``None`` switches a term off."""
+
+    window_xy_m: float = 1.5
+    window_theta_rad: float = float(np.deg2rad(60.0))
+    angular_step_rad: float = float(np.deg2rad(1.0))
+    resolution_m: float = 0.05
+    coarse_factor: int = 8
+    sigma_m: float = 0.08
+    max_points: int = 150
+    max_range_m: float = 20.0
+    prior_sigma_xy_m: float | None = 1.0
+    prior_sigma_theta_rad: float | None = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("window_xy_m", "angular_step_rad", "resolution_m", "sigma_m"):
+            if getattr(self, name) <= 0:
+                raise RegistrationError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.coarse_factor < 1 or self.max_points < 3:
+            raise RegistrationError("coarse_factor must be >= 1 and max_points >= 3")
+
+
+@dataclass(frozen=True)
+class CorrelativeResult:
+    """Best pose [x, y, θ] of the source in the target frame, its score (mean likelihood of the
+    source points, in [0, 1]), the number of fine candidates evaluated and the wall time."""
+
+    transform: FloatArray
+    score: float
+    n_evaluated: int
+    time_ms: float
+
+
+class LikelihoodGrid:
+    """Fine and coarse likelihood fields of a target cloud (N, 2).
+
+    The grid covers the target's bounding box grown by ``margin_m`` on every side; cells outside the
+    target's reach hold 0. Lookups use flat indices, so the caller keeps queries inside the grid.
+    """
+
+    def __init__(
+        self,
+        target: ArrayLike,
+        options: CorrelativeOptions,
+        margin_m: float,
+        extra_extent: FloatArray | None = None,
+    ) -> None:
+        pts = np.asarray(target, dtype=float).reshape(-1, 2)
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if len(pts) == 0:
+            raise RegistrationError("correlative matching needs a non-empty target")
+        res = options.resolution_m
+        self.resolution = res
+        self.factor = options.coarse_factor
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        if extra_extent is not None:
+            lo, hi = np.minimum(lo, extra_extent[0]), np.maximum(hi, extra_extent[1])
+        pad = margin_m + (options.coarse_factor + 2) * res
+        self.origin = lo - pad
+        size = np.ceil((hi + pad - self.origin) / res).astype(int) + 1
+        occ = np.ones(tuple(size), dtype=bool)
+        cells = np.floor((pts - self.origin) / res).astype(int)
+        occ[cells[:, 0], cells[:, 1]] = False
+        dist = ndimage.distance_transform_edt(occ) * res
+        self.fine = np.exp(-0.5 * (dist / options.sigma_m) ** 2).astype(np.float32)
+        # coarse[c] = max of fine over the block c + [0, f)²: a bound for every offset in the block.
+        f = self.factor
+        self.coarse = ndimage.maximum_filter(self.fine, size=f, origin=-(f // 2), mode="constant")
+        self.shape = np.array(self.fine.shape)
+        self.fine_flat = self.fine.ravel()
+        self.coarse_flat = self.coarse.ravel()
+
+    def cells(self, points: FloatArray) -> NDArray[np.intp]:
+        """Integer cell coordinates (..., 2) of points (..., 2), clipped into the grid."""
+        cells = np.floor((points - self.origin) / self.resolution).astype(np.intp)
+        return np.clip(cells, 0, self.shape - 1)
+
+    def flat(self, cells: NDArray[np.intp]) -> NDArray[np.intp]:
+        """Flat (row-major) indices of integer cells (..., 2)."""
+        return np.asarray(cells[..., 0] * self.shape[1] + cells[..., 1])
+
+    def score(self, points: FloatArray) -> float:
+        """Mean fine likelihood of points (N, 2) already in the target frame."""
+        return float(self.fine_flat[self.flat(self.cells(points))].mean())
+
+
+def _prior(delta: FloatArray, sigma: float | None) -> FloatArray:
+    if sigma is None:
+        return np.ones_like(delta, dtype=float)
+    return np.asarray(np.exp(-0.5 * (delta / sigma) ** 2))
+
+
+def correlative_match(
+    source: ArrayLike,
+    target: ArrayLike | LikelihoodGrid,
+    initial: ArrayLike | None = None,
+    options: CorrelativeOptions | None = None,
+) -> CorrelativeResult:
+    """Search the window around ``initial`` for the pose that best lays ``source`` (N, 2) onto
+    ``target`` (M, 2, or a prebuilt :class:`LikelihoodGrid` that covers the window); returns a
+    :class:`CorrelativeResult` whose score is the mean fine likelihood of the source points.
+    """
+    start = time.perf_counter()
+    opts = options or CorrelativeOptions()
+    src = np.asarray(source, dtype=float).reshape(-1, 2)
+    src = src[np.all(np.isfinite(src), axis=1)]
+    if len(src) < 3:
+        raise RegistrationError(f"correlative matching needs >= 3 source points, got {len(src)}")
+    if len(src) > opts.max_points:
+        src = src[np.linspace(0, len(src) - 1, opts.max_points).astype(int)]
+    x0 = np.zeros(3) if initial is None else np.asarray(initial, dtype=float).reshape(3)
+    if isinstance(target, LikelihoodGrid):
+        grid = target
+    else:
+        reach = float(np.linalg.norm(src, axis=1).max())
+        extent = np.array([x0[:2] - reach, x0[:2] + reach])
+        grid = LikelihoodGrid(target, opts, margin_m=opts.window_xy_m, extra_extent=extent)
+    res, f = grid.resolution, grid.factor
+    n_rot = int(np.floor(opts.window_theta_rad / opts.angular_step_rad))
+    thetas = x0[2] + opts.angular_step_rad * np.arange(-n_rot, n_rot + 1)
+    n_lin = int(np.ceil(opts.window_xy_m / res))
+    coarse_offsets = np.arange(-n_lin, n_lin + 1, f)
+    # rotated source points (R, N, 2) at the initial translation, as cells of the grid
+    c, s = np.cos(thetas)[:, None], np.sin(thetas)[:, None]
+    rx = c * src[None, :, 0] - s * src[None, :, 1] + x0[0]
+    ry = s * src[None, :, 0] + c * src[None, :, 1] + x0[1]
+    base_cells = grid.cells(np.stack([rx, ry], axis=-1))
+    # keep base + offset inside the grid: clip the base so the whole window stays in range
+    lo_c, hi_c = n_lin + f, grid.shape - 1 - (n_lin + f)
+    base = grid.flat(np.clip(base_cells, lo_c, np.maximum(hi_c, lo_c)))  # (R, N)
+    ox, oy = np.meshgrid(coarse_offsets, coarse_offsets, indexing="ij")
+    offs = np.stack([ox.ravel(), oy.ravel()], axis=-1)  # (T, 2)
+    offs_flat = offs[:, 0] * grid.shape[1] + offs[:, 1]
+    idx = base[:, None, :] + offs_flat[None, :, None]  # (R, T, N)
+    coarse_scores = grid.coarse_flat[idx].mean(axis=2)  # (R, T)
+    # prior weights; on the coarse level the weight at the block's point nearest the initial guess,
+    # so the coarse score stays an upper bound of the weighted fine scores below it
+    rot_w = _prior(opts.angular_step_rad * np.arange(-n_rot, n_rot + 1), opts.prior_sigma_theta_rad)
+    nearest = np.clip(0, offs, offs + f - 1) * res
+    coarse_scores *= rot_w[:, None] * _prior(np.hypot(nearest[:, 0], nearest[:, 1]),
+                                             opts.prior_sigma_xy_m)[None, :]
+    order = np.argsort(coarse_scores, axis=None)[::-1]
+    block = np.stack(np.meshgrid(np.arange(f), np.arange(f), indexing="ij"), -1).reshape(-1, 2)
+    block_flat = block[:, 0] * grid.shape[1] + block[:, 1]
+    best_score, best = -1.0, (0, 0, 0)
+    n_eval = 0
+    for flat in order:
+        ri, ti = np.unravel_index(flat, coarse_scores.shape)
+        if coarse_scores[ri, ti] <= best_score:
+            break
+        cand = offs_flat[ti] + block_flat  # fine offsets under this coarse cell
+        fine = grid.fine_flat[base[ri][None, :] + cand[:, None]].mean(axis=1)
+        cand_xy = (offs[ti] + block) * res
+        fine = fine * rot_w[ri] * _prior(np.hypot(cand_xy[:, 0], cand_xy[:, 1]), opts.prior_sigma_xy_m)
+        n_eval += len(cand)
+        j = int(np.argmax(fine))
+        if fine[j] > best_score:
+            best = (int(ri), int(offs[ti, 0] + block[j, 0]), int(offs[ti, 1] + block[j, 1]))
+            best_score = float(fine[j])
+    ri, dx, dy = best
+    result_pose = pose(x0[0] + dx * res, x0[1] + dy * res, thetas[ri])
+    return CorrelativeResult(result_pose, best_score, n_eval, 1e3 * (time.perf_counter() - start))
+
+
+__all__ = ["CorrelativeOptions", "CorrelativeResult", "LikelihoodGrid", "correlative_match"]

@@ -1,0 +1,329 @@
+"""The three 2D scan matchers of the AGV paper (Sec. 2.2–2.3) behind one ``register()`` interface.
+
+Notation follows the paper: P is the fixed (target) cloud, Q the moving (source) cloud, and the
+estimated pose x = [x, y, θ] maps a source point q into the target frame as h(q) = R(θ)·q + t. The
+residual of a correspondence is r = h(q) − p (point-to-point) or r = n·(h(q) − p) (point-to-plane,
+a point-to-line distance in 2D, n the target normal). Gauss–Newton solves H·Δx = −g with H = JᵀWJ and
+g = JᵀWr (W = robust-kernel weights, identity by default), as the paper's Δx = −H⁻¹g.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from adaptive_slam.errors import RegistrationError
+from adaptive_slam.geometry.se2 import compose, pose, transform_points, wrap_angle
+from adaptive_slam.icp2d.target import TargetCloud, as_target
+
+FloatArray = NDArray[np.float64]
+Variant = Literal["svd", "gn_p2p", "gn_p2pl"]
+VARIANTS: tuple[str, ...] = ("svd", "gn_p2p", "gn_p2pl")
+RobustKernel = Literal["none", "huber", "cauchy"]
+
+
+@dataclass(frozen=True)
+class IcpOptions:
+    """Options shared by the three matchers.
+
+    ``tolerance``: convergence when the change of the mean correspondence error between two
+    iterations falls below it (the paper: 1e-8 m). ``max_correspondence_distance_m``: pairs farther
+    apart are ignored (``None`` = all nearest neighbours, the paper's setting). ``robust_kernel`` with
+    ``kernel_scale_m``: Huber or Cauchy weights on the residuals (off by default, as the paper).
+    ``normal_neighbours``: k of the PCA normal fit (point-to-plane only). ``max_step_m`` /
+    ``max_step_rad``: a trust region on each Gauss–Newton step (the step is scaled down to fit), which
+    keeps GN from running away along a weakly constrained direction such as a corridor's axis; off
+    (``None``) by default, as the paper.
+    """
+
+    max_iterations: int = 100
+    tolerance: float = 1e-8
+    max_correspondence_distance_m: float | None = None
+    robust_kernel: RobustKernel = "none"
+    kernel_scale_m: float = 0.05
+    normal_neighbours: int = 5
+    min_correspondences: int = 3
+    max_step_m: float | None = None
+    max_step_rad: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_iterations < 1:
+            raise RegistrationError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if self.robust_kernel not in ("none", "huber", "cauchy"):
+            raise RegistrationError(
+                f"robust_kernel must be 'none', 'huber' or 'cauchy', got {self.robust_kernel!r}"
+            )
+        if self.kernel_scale_m <= 0:
+            raise RegistrationError(f"kernel_scale_m must be > 0, got {self.kernel_scale_m}")
+        if self.min_correspondences < 3:
+            raise RegistrationError("min_correspondences must be >= 3")
+
+
+@dataclass(frozen=True)
+class RegistrationResult:
+    """Outcome of one registration.
+
+    ``transform``: the SE(2) pose [x, y, θ] (m, rad) of the source frame in the target frame.
+    ``iterations``: number of pose updates. ``error_history``: the mean Euclidean correspondence
+    distance (m) at the start of each iteration and after the last update. ``final_error`` its last
+    value. ``n_correspondences``: pairs used at the end; ``inlier_ratio`` their share of the source
+    points. ``converged``: the tolerance was reached (or, for SVD, the error stopped decreasing).
+    ``success``: a transform was estimated at all (False with fewer than the minimum number of
+    correspondences or a singular system; then ``transform`` is the initial guess). ``hessian``:
+    the final 3×3 JᵀWJ (an information matrix up to the noise scale).
+    """
+
+    transform: FloatArray
+    iterations: int
+    final_error: float
+    error_history: tuple[float, ...]
+    n_correspondences: int
+    inlier_ratio: float
+    converged: bool
+    success: bool
+    time_ms: float
+    variant: str
+    message: str = ""
+    hessian: FloatArray = field(default_factory=lambda: np.zeros((3, 3)))
+
+
+def _robust_weights(residual_norm: FloatArray, kernel: str, scale: float) -> FloatArray | None:
+    if kernel == "none":
+        return None
+    if kernel == "huber":
+        return np.minimum(1.0, scale / np.maximum(residual_norm, 1e-12))
+    return 1.0 / (1.0 + (residual_norm / scale) ** 2)
+
+
+def _svd_step(q: FloatArray, p: FloatArray, w: FloatArray | None) -> tuple[FloatArray, FloatArray]:
+    """Closed-form rigid alignment of matched sets (Kabsch): R = V·Uᵀ from the SVD of the
+    cross-covariance of the centred sets, t = p̄ − R·q̄. Returns the increment and JᵀJ-like 3×3."""
+    if w is None:
+        q_bar, p_bar = q.mean(axis=0), p.mean(axis=0)
+        cov = (q - q_bar).T @ (p - p_bar)
+    else:
+        ws = w / w.sum()
+        q_bar, p_bar = ws @ q, ws @ p
+        cov = ((q - q_bar) * ws[:, None]).T @ (p - p_bar)
+    u, _, vt = np.linalg.svd(cov)
+    rot = vt.T @ u.T
+    if np.linalg.det(rot) < 0:  # reflection: flip the weakest axis
+        vt[-1] *= -1.0
+        rot = vt.T @ u.T
+    t = p_bar - rot @ q_bar
+    theta = float(np.arctan2(rot[1, 0], rot[0, 0]))
+    return pose(t[0], t[1], theta), np.zeros((3, 3))
+
+
+def _gn_p2p_system(
+    x: FloatArray, q: FloatArray, p: FloatArray, w: FloatArray | None
+) -> tuple[FloatArray, FloatArray]:
+    """H = JᵀWJ and g = JᵀWr of the point-to-point residual; J rows [1, 0, a] and [0, 1, b]."""
+    c, s = np.cos(x[2]), np.sin(x[2])
+    a = -q[:, 0] * s - q[:, 1] * c  # ∂(R q)_x / ∂θ
+    b = q[:, 0] * c - q[:, 1] * s  # ∂(R q)_y / ∂θ
+    rx = c * q[:, 0] - s * q[:, 1] + x[0] - p[:, 0]
+    ry = s * q[:, 0] + c * q[:, 1] + x[1] - p[:, 1]
+    wv = np.ones(len(q)) if w is None else w
+    sw, swa, swb = wv.sum(), wv @ a, wv @ b
+    hess = np.array([[sw, 0.0, swa], [0.0, sw, swb], [swa, swb, wv @ (a * a + b * b)]])
+    grad = np.array([wv @ rx, wv @ ry, wv @ (a * rx + b * ry)])
+    return hess, grad
+
+
+def _gn_p2pl_system(
+    x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray, w: FloatArray | None
+) -> tuple[FloatArray, FloatArray]:
+    """H and g of the point-to-line residual n·(R q + t − p); J = [n_x, n_y, n_x a + n_y b]."""
+    c, s = np.cos(x[2]), np.sin(x[2])
+    a = -q[:, 0] * s - q[:, 1] * c
+    b = q[:, 0] * c - q[:, 1] * s
+    r = n[:, 0] * (c * q[:, 0] - s * q[:, 1] + x[0] - p[:, 0]) + n[:, 1] * (
+        s * q[:, 0] + c * q[:, 1] + x[1] - p[:, 1]
+    )
+    jac = np.column_stack([n[:, 0], n[:, 1], n[:, 0] * a + n[:, 1] * b])
+    jw = jac if w is None else jac * w[:, None]
+    return jw.T @ jac, jw.T @ r
+
+
+def _point_to_line_norm(x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray) -> FloatArray:
+    moved = transform_points(x, q)
+    return np.abs(np.einsum("ij,ij->i", moved - p, n))
+
+
+def _prepare_source(source: ArrayLike) -> FloatArray:
+    src = np.asarray(source, dtype=float)
+    if src.ndim != 2 or src.shape[1] != 2:
+        raise RegistrationError(f"source must have shape (N, 2), got {src.shape}")
+    return src[np.all(np.isfinite(src), axis=1)]
+
+
+def register(
+    source: ArrayLike,
+    target: ArrayLike | TargetCloud,
+    initial: ArrayLike | None = None,
+    *,
+    variant: str = "gn_p2pl",
+    options: IcpOptions | None = None,
+    **overrides: object,
+) -> RegistrationResult:
+    """Align ``source`` (N, 2) to ``target`` (M, 2, or a prepared :class:`TargetCloud`).
+
+    ``initial`` is the starting pose [x, y, θ] of the source frame in the target frame (identity when
+    omitted). ``variant`` picks the matcher: ``svd`` (classical point-to-point ICP, closed-form SVD
+    rotation, keeps the last valid transform when the error increases), ``gn_p2p`` (Gauss–Newton
+    point-to-point) or ``gn_p2pl`` (Gauss–Newton point-to-plane). ``overrides`` replace fields of
+    ``options`` (e.g. ``max_correspondence_distance_m=0.5``). Non-finite source points are dropped.
+    Fewer than ``min_correspondences`` pairs gives a result with ``success=False``, never an exception.
+    """
+    if variant not in VARIANTS:
+        raise RegistrationError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}")
+    opts = options or IcpOptions()
+    if overrides:
+        try:
+            opts = replace(opts, **overrides)  # type: ignore[arg-type]
+        except TypeError as exc:
+            raise RegistrationError(f"unknown ICP option: {exc}") from None
+    start = time.perf_counter()
+    x0 = np.zeros(3) if initial is None else np.asarray(initial, dtype=float).reshape(3).copy()
+    src = _prepare_source(source)
+    tgt = as_target(target, normal_neighbours=opts.normal_neighbours)
+    normals = tgt.normals if variant == "gn_p2pl" else None
+    return _iterate(src, tgt, normals, x0, variant, opts, start)
+
+
+def _iterate(
+    src: FloatArray,
+    tgt: TargetCloud,
+    normals: FloatArray | None,
+    x: FloatArray,
+    variant: str,
+    opts: IcpOptions,
+    start: float,
+) -> RegistrationResult:
+    history: list[float] = []
+    hess = np.zeros((3, 3))
+    n_corr, converged, message = 0, False, ""
+    iterations = 0
+    x_prev = x.copy()
+    max_d = opts.max_correspondence_distance_m
+
+    def finish(pose_: FloatArray, success: bool, msg: str) -> RegistrationResult:
+        return RegistrationResult(
+            transform=pose(*pose_),
+            iterations=iterations,
+            final_error=history[-1] if history else float("nan"),
+            error_history=tuple(history),
+            n_correspondences=n_corr,
+            inlier_ratio=n_corr / len(src) if len(src) else 0.0,
+            converged=converged,
+            success=success,
+            time_ms=1e3 * (time.perf_counter() - start),
+            variant=variant,
+            message=msg,
+            hessian=hess,
+        )
+
+    x_initial = x.copy()
+    for _ in range(opts.max_iterations + 1):
+        moved = transform_points(x, src)
+        dist, idx = tgt.nearest(moved)
+        mask = np.isfinite(dist) if max_d is None else dist <= max_d
+        n_corr = int(mask.sum())
+        if n_corr < opts.min_correspondences:
+            message = f"{n_corr} correspondences (< {opts.min_correspondences})"
+            if history:  # keep the last transform that had enough support
+                return finish(x_prev, True, message)
+            return finish(x_initial, False, message)
+        err = float(dist[mask].mean())
+        if variant == "svd" and history and err > history[-1]:
+            converged, message = True, "error increased; kept the last valid transform"
+            return finish(x_prev, True, message)
+        history.append(err)
+        if len(history) > 1 and abs(history[-2] - history[-1]) < opts.tolerance:
+            converged = True
+            break
+        if iterations >= opts.max_iterations:
+            message = "maximum iterations reached"
+            break
+        q, p = src[mask], tgt.points[idx[mask]]
+        x_prev = x.copy()
+        step = _STEPS[variant](x, q, p, None if normals is None else normals[idx[mask]], opts)
+        if step is None:
+            message = "singular normal equations"
+            return finish(x_prev, bool(history), message)
+        x, hess = step
+        iterations += 1
+    return finish(x, True, message)
+
+
+StepFn = Callable[
+    [FloatArray, FloatArray, FloatArray, "FloatArray | None", IcpOptions],
+    "tuple[FloatArray, FloatArray] | None",
+]
+
+
+def _step_svd(
+    x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray | None, opts: IcpOptions
+) -> tuple[FloatArray, FloatArray] | None:
+    moved = transform_points(x, q)
+    w = _robust_weights(np.linalg.norm(moved - p, axis=1), opts.robust_kernel, opts.kernel_scale_m)
+    delta, hess = _svd_step(moved, p, w)
+    return compose(delta, x), hess
+
+
+def _solve(hess: FloatArray, grad: FloatArray) -> FloatArray | None:
+    if not np.all(np.isfinite(hess)) or np.linalg.cond(hess) > 1e12:
+        return None
+    return np.asarray(-np.linalg.solve(hess, grad))
+
+
+def _limit_step(delta: FloatArray, opts: IcpOptions) -> FloatArray:
+    scale = 1.0
+    if opts.max_step_m is not None:
+        scale = min(scale, opts.max_step_m / max(float(np.hypot(delta[0], delta[1])), 1e-12))
+    if opts.max_step_rad is not None:
+        scale = min(scale, opts.max_step_rad / max(abs(float(delta[2])), 1e-12))
+    return delta * scale
+
+
+def _step_gn_p2p(
+    x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray | None, opts: IcpOptions
+) -> tuple[FloatArray, FloatArray] | None:
+    w = None
+    if opts.robust_kernel != "none":
+        res = np.linalg.norm(transform_points(x, q) - p, axis=1)
+        w = _robust_weights(res, opts.robust_kernel, opts.kernel_scale_m)
+    hess, grad = _gn_p2p_system(x, q, p, w)
+    delta = _solve(hess, grad)
+    if delta is None:
+        return None
+    new = x + _limit_step(delta, opts)
+    new[2] = float(wrap_angle(new[2]))
+    return new, hess
+
+
+def _step_gn_p2pl(
+    x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray | None, opts: IcpOptions
+) -> tuple[FloatArray, FloatArray] | None:
+    assert n is not None
+    w = None
+    if opts.robust_kernel != "none":
+        w = _robust_weights(
+            _point_to_line_norm(x, q, p, n), opts.robust_kernel, opts.kernel_scale_m
+        )
+    hess, grad = _gn_p2pl_system(x, q, p, n, w)
+    delta = _solve(hess, grad)
+    if delta is None:
+        return None
+    new = x + _limit_step(delta, opts)
+    new[2] = float(wrap_angle(new[2]))
+    return new, hess
+
+
+_STEPS: dict[str, StepFn] = {"svd": _step_svd, "gn_p2p": _step_gn_p2p, "gn_p2pl": _step_gn_p2pl}

@@ -1,0 +1,87 @@
+"""The fixed cloud of a 2D registration, prepared once: points, KD-tree and (lazily) normals.
+
+A SLAM front-end aligns many scans against the same local map, so the KD-tree and the normals are
+built once per map update and reused by every registration against it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from adaptive_slam.errors import RegistrationError
+
+FloatArray = NDArray[np.float64]
+
+
+def _as_points(points: ArrayLike, name: str) -> FloatArray:
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise RegistrationError(f"{name} must have shape (N, 2), got {pts.shape}")
+    return pts
+
+
+def estimate_normals_2d(points: FloatArray, tree: cKDTree, k: int = 5) -> FloatArray:
+    """Unit normals (N, 2) of a planar cloud by a least-squares (PCA) line fit to k neighbours.
+
+    The normal is the eigenvector of the smallest eigenvalue of each neighbourhood's 2×2 covariance,
+    taken in closed form (the principal axis angle is ½·atan2(2·c_xy, c_xx − c_yy)), so the whole
+    cloud is one vectorised pass. Written here because Open3D's normal estimation is 3D-only: on a
+    z = 0 cloud it returns the z axis.
+    """
+    n = len(points)
+    if n == 0:
+        return np.zeros((0, 2))
+    k_eff = int(min(max(k, 2), n))
+    _, idx = tree.query(points, k=k_eff)
+    idx = np.asarray(idx).reshape(n, k_eff)
+    neigh = points[idx]  # (N, k, 2)
+    centred = neigh - neigh.mean(axis=1, keepdims=True)
+    cxx = np.einsum("nk,nk->n", centred[..., 0], centred[..., 0])
+    cyy = np.einsum("nk,nk->n", centred[..., 1], centred[..., 1])
+    cxy = np.einsum("nk,nk->n", centred[..., 0], centred[..., 1])
+    axis_angle = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
+    return np.column_stack([-np.sin(axis_angle), np.cos(axis_angle)])
+
+
+class TargetCloud:
+    """A fixed point cloud (N, 2) in metres with its KD-tree and cached normals (k-neighbour PCA)."""
+
+    def __init__(self, points: ArrayLike, normal_neighbours: int = 5) -> None:
+        self.points = _as_points(points, "target")
+        finite = np.all(np.isfinite(self.points), axis=1)
+        if not np.all(finite):
+            self.points = self.points[finite]
+        # scipy's cKDTree: batch nearest-neighbour queries on 2D arrays in one call; Open3D's
+        # KDTreeFlann answers one query per Python call, which is far slower for 360-point scans.
+        self.tree = cKDTree(self.points) if len(self.points) else None
+        self.normal_neighbours = normal_neighbours
+        self._normals: FloatArray | None = None
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    @property
+    def normals(self) -> FloatArray:
+        """Unit normals (N, 2), computed on first use."""
+        if self._normals is None:
+            if self.tree is None:
+                self._normals = np.zeros((0, 2))
+            else:
+                self._normals = estimate_normals_2d(self.points, self.tree, self.normal_neighbours)
+        return self._normals
+
+    def nearest(self, query: FloatArray) -> tuple[FloatArray, NDArray[np.intp]]:
+        """Distances (M,) and indices (M,) of the nearest target point of each query point."""
+        if self.tree is None:
+            return np.full(len(query), np.inf), np.zeros(len(query), dtype=np.intp)
+        dist, idx = self.tree.query(query, k=1)
+        return np.asarray(dist, dtype=float), np.asarray(idx, dtype=np.intp)
+
+
+def as_target(target: ArrayLike | TargetCloud, normal_neighbours: int = 5) -> TargetCloud:
+    """Return ``target`` as a :class:`TargetCloud` (no copy when it already is one)."""
+    if isinstance(target, TargetCloud):
+        return target
+    return TargetCloud(target, normal_neighbours=normal_neighbours)

@@ -1,0 +1,17 @@
+"""Incremental 2D ICP SLAM: scan-to-scan / scan-to-map tracking, map filters, pose graph, live view."""
+
+from adaptive_slam.slam2d.config import LoopClosureConfig, Slam2DConfig, TrackingConfig
+from adaptive_slam.slam2d.filters import MapFilterConfig, ScanFilterConfig
+from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.pose_graph import PoseGraph2D, PoseGraphConfig
+
+__all__ = [
+    "LoopClosureConfig",
+    "MapFilterConfig",
+    "PoseGraph2D",
+    "PoseGraphConfig",
+    "ScanFilterConfig",
+    "Slam2D",
+    "Slam2DConfig",
+    "TrackingConfig",
+]

@@ -1,0 +1,88 @@
+"""Plain configuration of the 2D ICP SLAM (no Hydra here; the CLI builds these from its config)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from adaptive_slam.icp2d.correlative import CorrelativeOptions
+from adaptive_slam.icp2d.matchers import IcpOptions
+from adaptive_slam.slam2d.filters import MapFilterConfig, ScanFilterConfig
+from adaptive_slam.slam2d.pose_graph import PoseGraphConfig
+
+Mode = Literal["scan2scan", "scan2map"]
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """Front-end settings.
+
+    ``variant``: the ICP matcher (``svd``, ``gn_p2p``, ``gn_p2pl``). ``mode``: ``scan2scan`` (the
+    paper: align each scan to the previous one) or ``scan2map`` (align to a local map of the last
+    ``local_map_keyframes`` keyframes, thinned to ``local_map_voxel_m``). A match is *good* when at
+    least ``min_inlier_ratio`` of the scan's points lie within ``inlier_distance_m`` of the target
+    after alignment; otherwise the correlative matcher searches a window around the prediction and
+    ICP refines its result (``fallback="never"`` disables it, ``"always"`` runs it every scan).
+    ``use_odometry``: predict with the log's odometry instead of constant velocity. A new keyframe is
+    taken after ``keyframe_distance_m`` or ``keyframe_angle_rad`` of motion.
+    """
+
+    variant: str = "gn_p2pl"
+    mode: Mode = "scan2map"
+    icp: IcpOptions = field(
+        default_factory=lambda: IcpOptions(
+            max_iterations=30,
+            tolerance=1e-6,
+            max_correspondence_distance_m=0.5,
+            robust_kernel="huber",
+            kernel_scale_m=0.1,
+            max_step_m=0.2,
+            max_step_rad=0.1,
+        )
+    )
+    correlative: CorrelativeOptions = field(
+        default_factory=lambda: CorrelativeOptions(
+            window_xy_m=1.6, prior_sigma_xy_m=3.0, prior_sigma_theta_rad=1.5
+        )
+    )
+    fallback: Literal["auto", "never", "always"] = "auto"
+    fallback_margin: float = 0.1
+    inlier_distance_m: float = 0.1
+    min_inlier_ratio: float = 0.6
+    use_odometry: bool = False
+    local_map_keyframes: int = 15
+    local_map_voxel_m: float = 0.05
+    keyframe_distance_m: float = 0.3
+    keyframe_angle_rad: float = 0.26
+
+
+@dataclass(frozen=True)
+class LoopClosureConfig:
+    """Loop closure: candidates are keyframes at least ``min_separation_keyframes`` older than the
+    current one and within ``search_radius_m`` of its estimated pose; the nearest ``max_candidates``
+    are verified by correlative search (window ``window_xy_m`` / ``window_theta_rad``) and ICP
+    against a submap of the candidate and its ``submap_half_width`` neighbours on each side, and
+    accepted when the inlier ratio reaches ``min_inlier_ratio``. At most one closure is attempted
+    every ``attempt_every`` keyframes."""
+
+    enabled: bool = True
+    search_radius_m: float = 5.0
+    min_separation_keyframes: int = 30
+    max_candidates: int = 2
+    submap_half_width: int = 5
+    window_xy_m: float = 1.5
+    window_theta_rad: float = 0.5
+    min_inlier_ratio: float = 0.65
+    min_correlative_score: float = 0.5
+    attempt_every: int = 1
+
+
+@dataclass(frozen=True)
+class Slam2DConfig:
+    """Everything the 2D SLAM needs."""
+
+    scan_filter: ScanFilterConfig = field(default_factory=ScanFilterConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    map_filter: MapFilterConfig = field(default_factory=MapFilterConfig)
+    loop_closure: LoopClosureConfig = field(default_factory=LoopClosureConfig)
+    pose_graph: PoseGraphConfig = field(default_factory=PoseGraphConfig)

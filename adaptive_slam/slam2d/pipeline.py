@@ -1,0 +1,378 @@
+"""Incremental 2D ICP SLAM (the AGV paper's Sec. 3.2–3.3, plus scan-to-map tracking and loop
+closure).
+
+Per scan: filter the raw beams, predict the pose (constant velocity, or the log's odometry), align
+the scan with one of the paper's ICP variants — to the previous scan (``scan2scan``, the paper's
+mode) or to a local map of recent keyframes (``scan2map``) — and fall back to a correlative search
+when the local match is poor. Keyframes enter a GTSAM pose graph; loop closures are proposed by pose
+proximity and accepted only after correlative + ICP verification. The global map is the keyframes'
+points at their current (loop-closed) poses, through the paper's redundancy and outlier filters.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adaptive_slam.datasets.scan import LaserScan
+from adaptive_slam.geometry import se2
+from adaptive_slam.geometry.trajectory import Trajectory2D
+from adaptive_slam.icp2d.correlative import CorrelativeOptions, LikelihoodGrid, correlative_match
+from adaptive_slam.icp2d.matchers import RegistrationResult, register
+from adaptive_slam.icp2d.target import TargetCloud
+from adaptive_slam.pipeline import ParamSpec, StepResult, clamp_params
+from adaptive_slam.slam2d.config import Slam2DConfig
+from adaptive_slam.slam2d.filters import (
+    RedundancyFilteredMap,
+    radius_outlier_filter,
+    scan_to_points,
+    voxel_downsample,
+)
+from adaptive_slam.slam2d.pose_graph import PoseGraph2D
+
+FloatArray = NDArray[np.float64]
+
+PARAM_SPACE: tuple[ParamSpec, ...] = (
+    ParamSpec("max_correspondence_distance_m", 0.1, 2.0, 0.05),
+    ParamSpec("max_iterations", 1, 100, 1, integer=True),
+    ParamSpec("keyframe_distance_m", 0.0, 2.0, 0.05),
+    ParamSpec("local_map_keyframes", 1, 60, 1, integer=True),
+    ParamSpec("min_inlier_ratio", 0.1, 0.95, 0.05),
+)
+
+
+@dataclass
+class Keyframe:
+    """A scan kept for the map: its filtered points (K, 2) in its own sensor frame."""
+
+    points: FloatArray
+    scan_index: int
+    timestamp: float
+
+
+@dataclass
+class _Match:
+    pose: FloatArray
+    icp: RegistrationResult
+    inlier_ratio: float
+    fallback: bool
+
+
+def _crop(points: FloatArray, centre: FloatArray, radius: float) -> FloatArray:
+    return points[np.sum((points - centre[:2]) ** 2, axis=1) <= radius * radius]
+
+
+class Slam2D:
+    """The 2D ICP SLAM; implements the pipeline protocol (``step``, ``params``, ``set_params``,
+    ``param_space``). Poses are [x, y, θ] in the frame of the first scan."""
+
+    def __init__(self, config: Slam2DConfig | None = None) -> None:
+        self.config = config or Slam2DConfig()
+        self.graph = PoseGraph2D(self.config.pose_graph)
+        self.keyframes: list[Keyframe] = []
+        # per processed scan: (timestamp, keyframe id, pose in that keyframe's frame)
+        self._track: list[tuple[float, int, FloatArray]] = []
+        self._last_pose = np.zeros(3)
+        self._motion = np.zeros(3)
+        self._last_odom: FloatArray | None = None
+        self._prev_points: TargetCloud | None = None
+        self._local: TargetCloud | None = None
+        self._local_grid: LikelihoodGrid | None = None
+        self._map_cache: tuple[int, FloatArray] | None = None
+        self._version = 0
+        self._since_loop_attempt = 0
+        self.counters = {
+            "n_scans": 0,
+            "n_skipped_scans": 0,
+            "n_invalid_beams": 0,
+            "n_fallbacks": 0,
+            "n_poor_matches": 0,
+            "n_loop_attempts": 0,
+            "n_loop_closures": 0,
+        }
+
+    # --- pipeline protocol -------------------------------------------------------------------
+    @property
+    def param_space(self) -> tuple[ParamSpec, ...]:
+        """Names, safe ranges and step sizes of the tunable parameters."""
+        return PARAM_SPACE
+
+    @property
+    def params(self) -> dict[str, float]:
+        """Current values of the tunable parameters."""
+        t = self.config.tracking
+        return {
+            "max_correspondence_distance_m": float(t.icp.max_correspondence_distance_m or 0.0),
+            "max_iterations": float(t.icp.max_iterations),
+            "keyframe_distance_m": t.keyframe_distance_m,
+            "local_map_keyframes": float(t.local_map_keyframes),
+            "min_inlier_ratio": t.min_inlier_ratio,
+        }
+
+    def set_params(self, **values: float) -> dict[str, float]:
+        """Set parameters (clamped to :data:`PARAM_SPACE`); returns the values applied."""
+        applied, _ = clamp_params(PARAM_SPACE, values)
+        t = self.config.tracking
+        icp = t.icp
+        if "max_correspondence_distance_m" in applied:
+            icp = replace(icp, max_correspondence_distance_m=applied["max_correspondence_distance_m"])
+        if "max_iterations" in applied:
+            icp = replace(icp, max_iterations=int(applied["max_iterations"]))
+        t = replace(
+            t,
+            icp=icp,
+            keyframe_distance_m=applied.get("keyframe_distance_m", t.keyframe_distance_m),
+            local_map_keyframes=int(applied.get("local_map_keyframes", t.local_map_keyframes)),
+            min_inlier_ratio=applied.get("min_inlier_ratio", t.min_inlier_ratio),
+        )
+        self.config = replace(self.config, tracking=t)
+        if "local_map_keyframes" in applied:
+            self._rebuild_local_map()
+        return applied
+
+    def step(self, scan: LaserScan) -> StepResult:
+        """Process one scan; returns its pose estimate and a stats record."""
+        start = time.perf_counter()
+        points, fstats = scan_to_points(scan, self.config.scan_filter)
+        self.counters["n_invalid_beams"] += fstats.n_nonfinite
+        stats: dict[str, Any] = {"scan_index": scan.index, "n_points": len(points)}
+        if len(points) < self.config.scan_filter.min_points:
+            self.counters["n_skipped_scans"] += 1
+            stats["skip_reason"] = f"{len(points)} valid beams"
+            return StepResult(self._last_pose.copy(), stats, skipped=True)
+        self.counters["n_scans"] += 1
+        if not self.keyframes:
+            self._last_odom = None if scan.odometry is None else np.asarray(scan.odometry)
+            self._add_keyframe(points, scan, np.zeros(3))
+            self._prev_points = TargetCloud(points, self.config.tracking.icp.normal_neighbours)
+            stats.update(time_ms=1e3 * (time.perf_counter() - start), is_keyframe=True)
+            return StepResult(np.zeros(3), stats)
+        prediction = self._predict(scan)
+        match = self._match(points, prediction)
+        pose = match.pose
+        self._motion = se2.between(self._last_pose, pose)
+        self._last_pose = pose
+        loop = False
+        if self._is_keyframe(pose):
+            loop = self._add_keyframe(points, scan, pose)
+            pose = self._last_pose
+        else:
+            kf = len(self.keyframes) - 1
+            self._track.append(
+                (scan.timestamp, kf, se2.between(self.graph.poses[kf], pose))
+            )
+        if self.config.tracking.mode == "scan2scan":
+            self._prev_points = TargetCloud(points, self.config.tracking.icp.normal_neighbours)
+        stats.update(
+            time_ms=1e3 * (time.perf_counter() - start),
+            icp_time_ms=match.icp.time_ms,
+            iterations=match.icp.iterations,
+            n_correspondences=match.icp.n_correspondences,
+            final_error_m=match.icp.final_error,
+            inlier_ratio=match.inlier_ratio,
+            fallback=match.fallback,
+            is_keyframe=self._track[-1][1] == len(self.keyframes) - 1 and not self._track[-1][2].any(),
+            loop_closed=loop,
+        )
+        return StepResult(pose.copy(), stats)
+
+    # --- results -------------------------------------------------------------------------------
+    def trajectory(self) -> Trajectory2D:
+        """Poses of every processed scan at the current (loop-closed) keyframe estimates."""
+        if not self._track:
+            return Trajectory2D(np.zeros(0), np.zeros((0, 3)))
+        kf_poses = self.graph.poses
+        times = np.array([t for t, _, _ in self._track])
+        ids = np.array([k for _, k, _ in self._track])
+        rel = np.array([r for _, _, r in self._track])
+        return Trajectory2D(times, se2.compose_many(kf_poses[ids], rel))
+
+    def global_map(self) -> FloatArray:
+        """Map points (N, 2): keyframes at their current poses, inserted in order through the
+        redundancy filter, then the radius outlier filter. Cached until a pose changes."""
+        if self._map_cache is not None and self._map_cache[0] == self._version:
+            return self._map_cache[1]
+        mf = self.config.map_filter
+        gmap = RedundancyFilteredMap(mf.d_min_m)
+        for kf, p in zip(self.keyframes, self.graph.poses, strict=True):
+            gmap.insert(se2.transform_points(p, kf.points))
+        pts = radius_outlier_filter(gmap.points, mf.outlier_radius_m, mf.outlier_min_neighbours)
+        self._map_cache = (self._version, pts)
+        return pts
+
+    def local_map(self) -> FloatArray:
+        """The current local map points (N, 2) used by scan-to-map tracking."""
+        return np.zeros((0, 2)) if self._local is None else self._local.points
+
+    # --- internals -----------------------------------------------------------------------------
+    def _predict(self, scan: LaserScan) -> FloatArray:
+        if self.config.tracking.use_odometry and scan.odometry is not None:
+            odom = np.asarray(scan.odometry, dtype=float)
+            if self._last_odom is not None:
+                delta = se2.between(self._last_odom, odom)
+                self._last_odom = odom
+                return se2.compose(self._last_pose, delta)
+            self._last_odom = odom
+        return se2.compose(self._last_pose, self._motion)
+
+    def _match(self, points: FloatArray, prediction: FloatArray) -> _Match:
+        t = self.config.tracking
+        if t.mode == "scan2scan":
+            assert self._prev_points is not None
+            target, frame = self._prev_points, self._last_pose
+        else:
+            assert self._local is not None
+            target, frame = self._local, np.zeros(3)
+        initial = se2.between(frame, prediction)
+        best: _Match | None = None
+        if t.fallback != "always":
+            # two local hypotheses: the prediction and "no motion" (logs that keep a scan per metre
+            # or per turn alternate straight runs and turns on the spot, which defeats a
+            # constant-velocity guess)
+            for guess in (initial, se2.between(frame, self._last_pose)):
+                m = self._refine(points, target, guess, frame, fallback=False)
+                if best is None or m.inlier_ratio > best.inlier_ratio:
+                    best = m
+                if best.inlier_ratio >= t.min_inlier_ratio and best.icp.success:
+                    return best
+            self.counters["n_poor_matches"] += 1
+        if t.fallback == "never" and best is not None:
+            return best
+        self.counters["n_fallbacks"] += 1
+        centre = se2.between(frame, self._last_pose)
+        grid = self._grid_for(target, centre, frame)
+        src = _crop(points, np.zeros(3), t.correlative.max_range_m)
+        if len(src) < 3:
+            src = points
+        coarse = correlative_match(src, grid, centre, t.correlative)
+        alt = self._refine(points, target, coarse.transform, frame, fallback=True)
+        if best is None or alt.inlier_ratio > best.inlier_ratio + t.fallback_margin:
+            return alt
+        return best
+
+    def _refine(
+        self,
+        points: FloatArray,
+        target: TargetCloud,
+        initial: FloatArray,
+        frame: FloatArray,
+        fallback: bool,
+    ) -> _Match:
+        t = self.config.tracking
+        icp = register(points, target, initial, variant=t.variant, options=t.icp)
+        dist, _ = target.nearest(se2.transform_points(icp.transform, points))
+        ratio = float(np.mean(dist <= t.inlier_distance_m))
+        return _Match(se2.compose(frame, icp.transform), icp, ratio, fallback)
+
+    def _grid_for(self, target: TargetCloud, initial: FloatArray, frame: FloatArray) -> LikelihoodGrid:
+        t = self.config.tracking
+        if t.mode == "scan2map" and self._local_grid is not None:
+            return self._local_grid
+        reach = t.correlative.max_range_m
+        pts = _crop(target.points, initial, reach + t.correlative.window_xy_m)
+        if len(pts) < 3:
+            pts = target.points
+        extent = np.array([initial[:2] - reach, initial[:2] + reach])
+        grid = LikelihoodGrid(pts, t.correlative, t.correlative.window_xy_m, extent)
+        if t.mode == "scan2map":
+            self._local_grid = grid
+        return grid
+
+    def _is_keyframe(self, pose: FloatArray) -> bool:
+        t = self.config.tracking
+        rel = se2.between(self.graph.poses[-1], pose)
+        return bool(
+            np.hypot(rel[0], rel[1]) >= t.keyframe_distance_m
+            or abs(rel[2]) >= t.keyframe_angle_rad
+        )
+
+    def _add_keyframe(self, points: FloatArray, scan: LaserScan, pose: FloatArray) -> bool:
+        """Add a keyframe (and pose-graph node) at ``pose``; try a loop closure. Returns whether a
+        loop was closed."""
+        odometry = None if not self.keyframes else se2.between(self.graph.poses[-1], pose)
+        self.keyframes.append(Keyframe(points, scan.index, scan.timestamp))
+        kf = self.graph.add_node(pose, odometry)
+        self._track.append((scan.timestamp, kf, np.zeros(3)))
+        closed = self._try_loop_closure(kf) if self.config.loop_closure.enabled else False
+        self.graph.optimize(extra_iterations=3 if closed else 0)
+        self._version += 1
+        self._last_pose = self.graph.poses[kf].copy()
+        if closed:
+            self.counters["n_loop_closures"] += 1
+        if self.config.tracking.mode == "scan2map":
+            self._rebuild_local_map()
+        return closed
+
+    def _rebuild_local_map(self) -> None:
+        t = self.config.tracking
+        first = max(0, len(self.keyframes) - t.local_map_keyframes)
+        poses = self.graph.poses
+        parts = [
+            se2.transform_points(poses[i], self.keyframes[i].points)
+            for i in range(first, len(self.keyframes))
+        ]
+        pts = voxel_downsample(np.vstack(parts), t.local_map_voxel_m)
+        self._local = TargetCloud(pts, t.icp.normal_neighbours)
+        self._local_grid = None
+
+    def _try_loop_closure(self, kf: int) -> bool:
+        lc = self.config.loop_closure
+        self._since_loop_attempt += 1
+        if self._since_loop_attempt < lc.attempt_every or kf <= lc.min_separation_keyframes:
+            return False
+        poses = self.graph.poses
+        current = poses[kf]
+        old = poses[: kf - lc.min_separation_keyframes]
+        dist = np.hypot(old[:, 0] - current[0], old[:, 1] - current[1])
+        order = np.argsort(dist)
+        candidates = [int(i) for i in order[: lc.max_candidates] if dist[i] <= lc.search_radius_m]
+        if not candidates:
+            return False
+        self._since_loop_attempt = 0
+        points = self.keyframes[kf].points
+        for cand in candidates:
+            self.counters["n_loop_attempts"] += 1
+            relative = self._verify_loop(cand, kf, points)
+            if relative is not None:
+                self.graph.add_loop(cand, kf, relative)
+                return True
+        return False
+
+    def _verify_loop(self, cand: int, kf: int, points: FloatArray) -> FloatArray | None:
+        lc, t = self.config.loop_closure, self.config.tracking
+        poses = self.graph.poses
+        lo = max(0, cand - lc.submap_half_width)
+        hi = min(kf - lc.min_separation_keyframes, cand + lc.submap_half_width + 1)
+        parts = [
+            se2.transform_points(se2.between(poses[cand], poses[j]), self.keyframes[j].points)
+            for j in range(lo, hi)
+        ]
+        initial = se2.between(poses[cand], poses[kf])
+        opts = replace(
+            t.correlative, window_xy_m=lc.window_xy_m, window_theta_rad=lc.window_theta_rad
+        )
+        submap = _crop(
+            voxel_downsample(np.vstack(parts), t.local_map_voxel_m),
+            initial,
+            opts.max_range_m + opts.window_xy_m,
+        )
+        src = _crop(points, np.zeros(3), opts.max_range_m)
+        if len(submap) < 10 or len(src) < 10:
+            return None
+        extent = np.array([initial[:2] - opts.max_range_m, initial[:2] + opts.max_range_m])
+        grid = LikelihoodGrid(submap, opts, opts.window_xy_m, extent)
+        coarse = correlative_match(src, grid, initial, opts)
+        if coarse.score < lc.min_correlative_score:
+            return None
+        target = TargetCloud(submap, t.icp.normal_neighbours)
+        icp = register(points, target, coarse.transform, variant=t.variant, options=t.icp)
+        if not icp.success:
+            return None
+        dist, _ = target.nearest(se2.transform_points(icp.transform, points))
+        if float(np.mean(dist <= t.inlier_distance_m)) < lc.min_inlier_ratio:
+            return None
+        return icp.transform

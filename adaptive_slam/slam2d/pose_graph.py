@@ -1,0 +1,113 @@
+"""2D pose graph on GTSAM: keyframe poses (``Pose2``), odometry and loop-closure constraints
+(``BetweenFactorPose2``), solved incrementally with iSAM2.
+
+Loop-closure factors carry a Cauchy robust kernel, so a wrong closure that passed ICP verification
+is down-weighted instead of bending the whole map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PoseGraphConfig:
+    """Noise of the constraints (standard deviations in metres and radians) and the loop-closure
+    robust-kernel width (in standard deviations)."""
+
+    odom_sigma_xy_m: float = 0.05
+    odom_sigma_theta_rad: float = 0.01
+    loop_sigma_xy_m: float = 0.05
+    loop_sigma_theta_rad: float = 0.01
+    loop_cauchy_k: float = 1.0
+    relinearize_skip: int = 1
+
+
+def _key(i: int) -> int:
+    return int(gtsam.symbol("x", i))
+
+
+class PoseGraph2D:
+    """Incremental SE(2) pose graph: add nodes with odometry edges, add loop edges, read poses."""
+
+    def __init__(self, config: PoseGraphConfig | None = None) -> None:
+        self.config = config or PoseGraphConfig()
+        params = gtsam.ISAM2Params()
+        params.relinearizeSkip = self.config.relinearize_skip
+        self._isam = gtsam.ISAM2(params)
+        self._graph = gtsam.NonlinearFactorGraph()
+        self._values = gtsam.Values()
+        self._estimate: FloatArray = np.zeros((0, 3))
+        c = self.config
+        self._odom_noise = gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([c.odom_sigma_xy_m, c.odom_sigma_xy_m, c.odom_sigma_theta_rad])
+        )
+        self._loop_noise = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Cauchy.Create(c.loop_cauchy_k),
+            gtsam.noiseModel.Diagonal.Sigmas(
+                np.array([c.loop_sigma_xy_m, c.loop_sigma_xy_m, c.loop_sigma_theta_rad])
+            ),
+        )
+        self.n_loops = 0
+        self._loop_pending = False
+        self._n_read = 0
+
+    def __len__(self) -> int:
+        return len(self._estimate)
+
+    def add_node(self, initial: FloatArray, odometry: FloatArray | None = None) -> int:
+        """Add the next keyframe at ``initial`` [x, y, θ]; ``odometry`` is its pose in the previous
+        keyframe's frame (required except for the first node, which is anchored by a prior)."""
+        i = len(self._estimate)
+        self._values.insert(_key(i), gtsam.Pose2(*initial))
+        if i == 0:
+            prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-6, 1e-6, 1e-8]))
+            self._graph.add(gtsam.PriorFactorPose2(_key(0), gtsam.Pose2(*initial), prior))
+        else:
+            if odometry is None:
+                raise ValueError("odometry is required for every node after the first")
+            self._graph.add(
+                gtsam.BetweenFactorPose2(
+                    _key(i - 1), _key(i), gtsam.Pose2(*odometry), self._odom_noise
+                )
+            )
+        self._estimate = np.vstack([self._estimate, np.asarray(initial, dtype=float)[None]])
+        return i
+
+    def add_loop(self, i: int, j: int, relative: FloatArray) -> None:
+        """Constrain node j's pose in node i's frame to ``relative`` [x, y, θ]."""
+        self._graph.add(
+            gtsam.BetweenFactorPose2(_key(i), _key(j), gtsam.Pose2(*relative), self._loop_noise)
+        )
+        self.n_loops += 1
+        self._loop_pending = True
+
+    def optimize(self, extra_iterations: int = 0) -> FloatArray:
+        """Feed the pending factors to iSAM2 and return all poses (N, 3).
+
+        Without a new loop edge, earlier nodes of an odometry chain do not move, so only the new
+        nodes are read back; after a loop edge every node is."""
+        self._isam.update(self._graph, self._values)
+        for _ in range(extra_iterations):
+            self._isam.update()
+        self._graph = gtsam.NonlinearFactorGraph()
+        self._values = gtsam.Values()
+        result = self._isam.calculateEstimate()
+        n = len(self._estimate)
+        first = 0 if self._loop_pending else self._n_read
+        for i in range(first, n):
+            p = result.atPose2(_key(i))
+            self._estimate[i] = (p.x(), p.y(), p.theta())
+        self._loop_pending, self._n_read = False, n
+        return self._estimate
+
+    @property
+    def poses(self) -> FloatArray:
+        """The latest estimate of every node (N, 3)."""
+        return self._estimate

@@ -1,0 +1,155 @@
+"""Run the 2D SLAM over a scan log and write its outputs: ``trajectory.tum``, ``map.png``,
+``map.npy`` and ``metrics.json`` (every file written atomically)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from adaptive_slam.atomic import atomic_path, write_json
+from adaptive_slam.datasets import Relations, ScanLog
+from adaptive_slam.datasets.log import scan_times
+from adaptive_slam.geometry import se2
+from adaptive_slam.geometry.trajectory import Trajectory2D, write_tum
+from adaptive_slam.metrics import ate, relations_from_trajectory, relations_metric, rpe
+from adaptive_slam.slam2d.config import Slam2DConfig
+from adaptive_slam.slam2d.filters import scan_to_points
+from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.viewer import SlamViewer
+
+
+@dataclass
+class Slam2DRun:
+    """Result of :func:`run_slam2d`: the SLAM object, its trajectory and the metrics record."""
+
+    slam: Slam2D
+    trajectory: Trajectory2D
+    metrics: dict[str, Any]
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    return Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        disable=not enabled,
+        transient=True,
+    )
+
+
+def run_slam2d(
+    log: ScanLog,
+    config: Slam2DConfig,
+    *,
+    reference: Trajectory2D | None = None,
+    relations: Relations | None = None,
+    viewer: SlamViewer | None = None,
+    progress: bool = True,
+) -> Slam2DRun:
+    """Process every scan of ``log``; evaluate against ``reference`` / ``relations`` if given."""
+    slam = Slam2D(config)
+    processed = []
+    start = time.perf_counter()
+    with _progress(len(log), progress) as bar:
+        task = bar.add_task(f"slam2d {log.path.name}", total=len(log))
+        for n, scan in enumerate(log.scans):
+            result = slam.step(scan)
+            if not result.skipped:
+                processed.append(scan)
+            if viewer is not None:
+                points, _ = scan_to_points(scan, config.scan_filter)
+                viewer.update(slam, points, result.pose, n)
+            bar.advance(task)
+    seconds = time.perf_counter() - start
+    est = slam.trajectory()
+    trajectory = Trajectory2D(scan_times(processed), est.poses) if processed else est
+    c = slam.counters
+    metrics: dict[str, Any] = {
+        "log": str(log.path),
+        "mode": config.tracking.mode,
+        "variant": config.tracking.variant,
+        "loop_closure": config.loop_closure.enabled,
+        "n_scans": len(log),
+        "n_skipped_scans": c["n_skipped_scans"],
+        "n_invalid_beams": c["n_invalid_beams"] + 0,
+        "n_malformed_lines": log.n_malformed_lines,
+        "n_keyframes": len(slam.keyframes),
+        "n_fallbacks": c["n_fallbacks"],
+        "n_loop_attempts": c["n_loop_attempts"],
+        "n_loop_closures": c["n_loop_closures"],
+        "seconds_total": seconds,
+        "scans_per_second": len(log) / seconds if seconds > 0 else float("inf"),
+        "path_length_m": trajectory.path_length_m,
+    }
+    if reference is not None and len(trajectory) >= 3:
+        metrics.update(_trajectory_metrics(reference, trajectory))
+    if relations is not None:
+        rel = relations_metric(trajectory, relations.t1, relations.t2, relations.delta)
+        metrics.update(_relations_fields(rel.to_dict(), "relations file"))
+    elif reference is not None and len(trajectory) >= 3:
+        derived = relations_from_trajectory(reference)
+        rel = relations_metric(trajectory, derived.t1, derived.t2, derived.delta)
+        metrics.update(_relations_fields(rel.to_dict(), "reference, consecutive scans"))
+    return Slam2DRun(slam, trajectory, metrics)
+
+
+def _trajectory_metrics(reference: Trajectory2D, estimate: Trajectory2D) -> dict[str, float]:
+    a = ate(reference, estimate, align=True)
+    r = rpe(reference, estimate, delta=1, delta_unit="frames")
+    return {
+        "ate_rmse_m": a.rmse_m,
+        "ate_mean_m": a.mean_m,
+        "ate_max_m": a.max_m,
+        "ate_n_pairs": a.n_pairs,
+        "rpe_trans_rmse_m": r.trans_rmse_m,
+        "rpe_rot_rmse_deg": r.rot_rmse_deg,
+    }
+
+
+def _relations_fields(values: dict[str, float], source: str) -> dict[str, Any]:
+    out: dict[str, Any] = {f"relations_{k}": v for k, v in values.items()}
+    out["relations_source"] = source
+    return out
+
+
+def write_outputs(
+    run: Slam2DRun, out_dir: str | Path, reference: Trajectory2D | None = None
+) -> dict[str, Path]:
+    """Write trajectory.tum, map.npy, map.png and metrics.json into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "trajectory": out / "trajectory.tum",
+        "map_npy": out / "map.npy",
+        "map_png": out / "map.png",
+        "metrics": out / "metrics.json",
+    }
+    write_tum(paths["trajectory"], run.trajectory)
+    map_points = run.slam.global_map()
+    with atomic_path(paths["map_npy"]) as tmp, open(tmp, "wb") as handle:
+        np.save(handle, map_points)
+    viewer = SlamViewer(interactive=False)
+    try:
+        ref = None
+        if reference is not None and len(reference) and len(run.trajectory):
+            # drawn in the estimate's frame: the two first poses made to coincide
+            anchor = se2.compose(run.trajectory.poses[0], se2.inverse(reference.poses[0]))
+            ref = se2.compose_many(np.repeat(anchor[None], len(reference), 0), reference.poses)
+        viewer.draw(map_points, run.trajectory.poses, reference=ref)
+        viewer.ax.set_title(
+            f"{Path(run.metrics['log']).name}: {run.metrics['mode']}, "
+            f"{len(map_points)} map points"
+        )
+        viewer.save(paths["map_png"])
+    finally:
+        viewer.close()
+    run.metrics["map_points"] = int(len(map_points))
+    write_json(paths["metrics"], run.metrics)
+    return paths

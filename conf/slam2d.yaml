@@ -1,0 +1,73 @@
+# Hydra primary config of `adaptive-slam slam2d`. Every flag of the command maps to one key here
+# (`--mode scan2scan` == `slam.tracking.mode=scan2scan`); any key can be overridden on the command
+# line as `key=value`. Keys and types are checked against adaptive_slam.slam2d.config.Slam2DConfig.
+log: sim:hallway        # CARMEN log (.log/.gz), RPLIDAR CSV or folder, or sim:hallway / sim:room
+out: outputs/slam2d
+reference: null         # TUM/KITTI file, a log with pose fields, or "log" (the input's pose fields)
+relations: null         # Freiburg .relations file
+lenient: false          # skip and count malformed log lines instead of stopping
+view: false             # live matplotlib window
+snapshot_every: 0       # >0: headless PNG snapshots every N scans under OUT/snapshots
+progress: true
+seed: 0                 # seed of the simulated logs
+slam:
+  scan_filter:
+    min_range_m: 0.1
+    max_range_m: null
+    min_quality: 0.0
+    min_points: 10
+  tracking:
+    variant: gn_p2pl
+    mode: scan2map
+    icp:
+      max_iterations: 30
+      tolerance: 1.0e-06
+      max_correspondence_distance_m: 0.5
+      robust_kernel: huber
+      kernel_scale_m: 0.1
+      normal_neighbours: 5
+      min_correspondences: 3
+      max_step_m: 0.2
+      max_step_rad: 0.1
+    correlative:
+      window_xy_m: 1.6
+      window_theta_rad: 1.0471975511965976
+      angular_step_rad: 0.017453292519943295
+      resolution_m: 0.05
+      coarse_factor: 8
+      sigma_m: 0.08
+      max_points: 150
+      max_range_m: 20.0
+      prior_sigma_xy_m: 3.0
+      prior_sigma_theta_rad: 1.5
+    fallback: auto
+    fallback_margin: 0.1
+    inlier_distance_m: 0.1
+    min_inlier_ratio: 0.6
+    use_odometry: false
+    local_map_keyframes: 15
+    local_map_voxel_m: 0.05
+    keyframe_distance_m: 0.3
+    keyframe_angle_rad: 0.26
+  map_filter:
+    d_min_m: 0.1
+    outlier_radius_m: 0.25
+    outlier_min_neighbours: 1
+  loop_closure:
+    enabled: true
+    search_radius_m: 5.0
+    min_separation_keyframes: 30
+    max_candidates: 2
+    submap_half_width: 5
+    window_xy_m: 1.5
+    window_theta_rad: 0.5
+    min_inlier_ratio: 0.65
+    min_correlative_score: 0.5
+    attempt_every: 1
+  pose_graph:
+    odom_sigma_xy_m: 0.05
+    odom_sigma_theta_rad: 0.01
+    loop_sigma_xy_m: 0.05
+    loop_sigma_theta_rad: 0.01
+    loop_cauchy_k: 1.0
+    relinearize_skip: 1
