@@ -75,7 +75,9 @@ def load_log(spec: str, *, lenient: bool = False, seed: int = 0) -> Any:
         worlds = {"hallway": make_room_and_hallway, "room": make_room}
         name = spec[4:]
         if name not in worlds:
-            raise AdaptiveSlamError(f"log {spec!r}: unknown simulated world; use sim:hallway or sim:room")
+            raise AdaptiveSlamError(
+                f"log {spec!r}: unknown simulated world; use sim:hallway or sim:room"
+            )
         run = simulate_run(worlds[name](seed), seed=seed)
         return ScanLog(scans=run.scans, path=Path(spec))
     return read_scan_log(spec, lenient=lenient)
@@ -134,8 +136,15 @@ def cmd_slam2d(args: argparse.Namespace) -> int:
         run.metrics["n_snapshots"] = viewer.n_snapshots
         viewer.close()
     paths = write_outputs(run, out, reference)
-    keys = ("n_scans", "n_skipped_scans", "scans_per_second", "n_loop_closures", "ate_rmse_m",
-            "relations_trans_mean_m", "relations_rot_mean_deg")
+    keys = (
+        "n_scans",
+        "n_skipped_scans",
+        "scans_per_second",
+        "n_loop_closures",
+        "ate_rmse_m",
+        "relations_trans_mean_m",
+        "relations_rot_mean_deg",
+    )
     summary = {k: run.metrics[k] for k in keys if k in run.metrics}
     print(json.dumps(summary, indent=2))
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
@@ -173,7 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--snapshot-every", type=int, help="headless PNG snapshot every N scans")
     p.add_argument("--lenient", action="store_true", help="skip and count malformed lines")
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. slam.map_filter.d_min_m=0.05")
+    p.add_argument(
+        "overrides", nargs="*", help="Hydra overrides, e.g. slam.map_filter.d_min_m=0.05"
+    )
     p.set_defaults(func=cmd_slam2d)
     a = sub.add_parser("icp-ab", help="the AGV paper's A/B scan-matching experiment")
     a.add_argument("--seed", type=int, default=0)

@@ -65,7 +65,9 @@ def build_dataclass(cls: type[T], values: dict[str, Any], prefix: str = "") -> T
     for key, value in values.items():
         dotted = f"{prefix}.{key}" if prefix else key
         if key not in names:
-            raise ConfigError(f"unknown config key {dotted!r}; valid keys: {', '.join(sorted(names))}")
+            raise ConfigError(
+                f"unknown config key {dotted!r}; valid keys: {', '.join(sorted(names))}"
+            )
         kwargs[key] = _check_value(dotted, value, hints[key])
     try:
         return cls(**kwargs)

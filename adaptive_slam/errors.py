@@ -1,7 +1,9 @@
 """The project's exception hierarchy.
 
-Every error raised on bad input names what is wrong: the file and line of a malformed log, the key of a
-bad config value, or the offending value itself, so that a user can fix the input without reading code.
+Every error raised on bad input names what is wrong: the file and line of a malformed log, the key
+of a
+bad config value, or the offending value itself, so that a user can fix the input without reading
+code.
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """Where real datasets live.
 
-Code finds the shared datasets through the ``ADAPTIVE_SLAM_DATA`` environment variable, defaulting to
+Code finds the shared datasets through the ``ADAPTIVE_SLAM_DATA`` environment variable, defaulting
+to
 ``../shared/data`` beside the repository checkout when that folder exists.
 """
 

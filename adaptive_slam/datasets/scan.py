@@ -13,10 +13,13 @@ class LaserScan:
     """One 2D laser scan in the sensor frame.
 
     ``ranges`` (N,) in metres and ``angles`` (N,) in radians (0 = sensor x axis, counter-clockwise);
-    ``quality`` (N,) is the sensor's per-beam quality (RPLIDAR: 0–255) or ``None`` when the format has
-    none. ``timestamp`` in seconds. ``odometry`` and ``logged_pose`` are optional [x, y, theta] poses
+    ``quality`` (N,) is the sensor's per-beam quality (RPLIDAR: 0–255) or ``None`` when the format
+    has
+    none. ``timestamp`` in seconds. ``odometry`` and ``logged_pose`` are optional [x, y, theta]
+    poses
     from the log (odometry and the log's own, e.g. SLAM-corrected, pose); the SLAM never reads
-    ``logged_pose``, it is kept for evaluation. ``max_range_m`` is the sensor's range limit (readings at
+    ``logged_pose``, it is kept for evaluation. ``max_range_m`` is the sensor's range limit
+    (readings at
     or beyond it are "no return"). ``source`` names the file and line for error messages.
     """
 
@@ -47,4 +50,6 @@ class LaserScan:
 
     def points(self) -> NDArray[np.float64]:
         """All beams as Cartesian points (N, 2) in the sensor frame, without any filtering."""
-        return np.column_stack([self.ranges * np.cos(self.angles), self.ranges * np.sin(self.angles)])
+        return np.column_stack(
+            [self.ranges * np.cos(self.angles), self.ranges * np.sin(self.angles)]
+        )

@@ -1,6 +1,7 @@
 """SE(2) helpers on the project's one planar pose type: a float array ``[x, y, theta]``.
 
-Units: metres and radians. ``compose(a, b)`` is ``a ⊕ b`` (b expressed in a's frame), ``between(a, b)``
+Units: metres and radians. ``compose(a, b)`` is ``a ⊕ b`` (b expressed in a's frame), ``between(a,
+b)``
 is ``a⁻¹ ⊕ b`` (the pose of b in a's frame), as in GTSAM's ``Pose2.between``.
 """
 

@@ -1,7 +1,9 @@
 """Planar trajectories and their file formats (TUM and KITTI).
 
-TUM: one pose a line, ``t x y z qx qy qz qw``. KITTI: the row-major 3×4 matrix ``[R | t]`` (12 numbers)
-a line, optionally preceded by a timestamp column (13 numbers). A planar pose maps to z = 0 and a yaw
+TUM: one pose a line, ``t x y z qx qy qz qw``. KITTI: the row-major 3×4 matrix ``[R | t]`` (12
+numbers)
+a line, optionally preceded by a timestamp column (13 numbers). A planar pose maps to z = 0 and a
+yaw
 quaternion; reading a 3D file keeps x, y and the yaw.
 """
 
@@ -20,7 +22,7 @@ from adaptive_slam.geometry.se2 import wrap_angle
 
 @dataclass
 class Trajectory2D:
-    """Timestamped planar poses: ``timestamps`` (N,) in seconds, ``poses`` (N, 3) as [x, y, theta]."""
+    """Timestamped planar poses: ``timestamps`` (N,) in s, ``poses`` (N, 3) as [x, y, theta]."""
 
     timestamps: NDArray[np.float64]
     poses: NDArray[np.float64]
@@ -103,7 +105,8 @@ def _load_rows(path: Path) -> NDArray[np.float64]:
 def read_trajectory(path: str | Path) -> Trajectory2D:
     """Read a TUM (8 columns) or KITTI (12, or 13 with a leading time) file as a planar trajectory.
 
-    KITTI files without times get the line index as timestamp. The planar pose keeps x, y and the yaw
+    KITTI files without times get the line index as timestamp. The planar pose keeps x, y and the
+    yaw
     of the rotation; for KITTI camera poses (y down) pass ground-plane coordinates instead.
     """
     path = Path(path)

@@ -3,10 +3,13 @@ global initial alignment), for motions too large for a local ICP.
 
 The target is rasterised into a likelihood field L (exp(−d²/2σ²) of the distance d to the nearest
 target point) at a fine resolution. A coarse level stores, for each cell, the maximum of L over the
-block of fine offsets it stands for, so a coarse score is an upper bound of every fine score below it
+block of fine offsets it stands for, so a coarse score is an upper bound of every fine score below
+it
 (the branch-and-bound argument). All rotations of the window are scored exhaustively on the coarse
-level in one vectorised gather; coarse candidates are then refined in descending order of their bound
-until the bound falls below the best fine score, which makes the result the exact maximum of the fine
+level in one vectorised gather; coarse candidates are then refined in descending order of their
+bound
+until the bound falls below the best fine score, which makes the result the exact maximum of the
+fine
 search. Written here because no maintained Python library offers a 2D correlative matcher.
 """
 
@@ -120,7 +123,7 @@ class LikelihoodGrid:
         return float(self.fine_flat[self.flat(self.cells(points))].mean())
 
 
-def _prior(delta: FloatArray, sigma: float | None) -> FloatArray:
+def _prior(delta: NDArray[np.floating], sigma: float | None) -> FloatArray:
     if sigma is None:
         return np.ones_like(delta, dtype=float)
     return np.asarray(np.exp(-0.5 * (delta / sigma) ** 2))
@@ -173,8 +176,10 @@ def correlative_match(
     # so the coarse score stays an upper bound of the weighted fine scores below it
     rot_w = _prior(opts.angular_step_rad * np.arange(-n_rot, n_rot + 1), opts.prior_sigma_theta_rad)
     nearest = np.clip(0, offs, offs + f - 1) * res
-    coarse_scores *= rot_w[:, None] * _prior(np.hypot(nearest[:, 0], nearest[:, 1]),
-                                             opts.prior_sigma_xy_m)[None, :]
+    coarse_scores *= (
+        rot_w[:, None]
+        * _prior(np.hypot(nearest[:, 0], nearest[:, 1]), opts.prior_sigma_xy_m)[None, :]
+    )
     order = np.argsort(coarse_scores, axis=None)[::-1]
     block = np.stack(np.meshgrid(np.arange(f), np.arange(f), indexing="ij"), -1).reshape(-1, 2)
     block_flat = block[:, 0] * grid.shape[1] + block[:, 1]
@@ -187,7 +192,9 @@ def correlative_match(
         cand = offs_flat[ti] + block_flat  # fine offsets under this coarse cell
         fine = grid.fine_flat[base[ri][None, :] + cand[:, None]].mean(axis=1)
         cand_xy = (offs[ti] + block) * res
-        fine = fine * rot_w[ri] * _prior(np.hypot(cand_xy[:, 0], cand_xy[:, 1]), opts.prior_sigma_xy_m)
+        fine = (
+            fine * rot_w[ri] * _prior(np.hypot(cand_xy[:, 0], cand_xy[:, 1]), opts.prior_sigma_xy_m)
+        )
         n_eval += len(cand)
         j = int(np.argmax(fine))
         if fine[j] > best_score:

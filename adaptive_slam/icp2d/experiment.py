@@ -1,6 +1,7 @@
 """The AGV paper's A/B scan-matching experiment (Sec. 3.1, Table 2), on the simulated room.
 
-Two RPLIDAR-A1-like scans from poses A and B = A ⊕ (9.5 cm, 55.5 cm, 30°); each variant aligns B to A
+Two RPLIDAR-A1-like scans from poses A and B = A ⊕ (9.5 cm, 55.5 cm, 30°); each variant aligns B to
+A
 from the identity, as the paper's Figure 7 starts. Accuracy per component as the paper defines it:
 100·(1 − |estimate − true| / |true|).
 """

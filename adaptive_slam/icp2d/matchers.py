@@ -3,7 +3,8 @@
 Notation follows the paper: P is the fixed (target) cloud, Q the moving (source) cloud, and the
 estimated pose x = [x, y, θ] maps a source point q into the target frame as h(q) = R(θ)·q + t. The
 residual of a correspondence is r = h(q) − p (point-to-point) or r = n·(h(q) − p) (point-to-plane,
-a point-to-line distance in 2D, n the target normal). Gauss–Newton solves H·Δx = −g with H = JᵀWJ and
+a point-to-line distance in 2D, n the target normal). Gauss–Newton solves H·Δx = −g with H = JᵀWJ
+and
 g = JᵀWr (W = robust-kernel weights, identity by default), as the paper's Δx = −H⁻¹g.
 """
 
@@ -33,10 +34,12 @@ class IcpOptions:
 
     ``tolerance``: convergence when the change of the mean correspondence error between two
     iterations falls below it (the paper: 1e-8 m). ``max_correspondence_distance_m``: pairs farther
-    apart are ignored (``None`` = all nearest neighbours, the paper's setting). ``robust_kernel`` with
+    apart are ignored (``None`` = all nearest neighbours, the paper's setting). ``robust_kernel``
+    with
     ``kernel_scale_m``: Huber or Cauchy weights on the residuals (off by default, as the paper).
     ``normal_neighbours``: k of the PCA normal fit (point-to-plane only). ``max_step_m`` /
-    ``max_step_rad``: a trust region on each Gauss–Newton step (the step is scaled down to fit), which
+    ``max_step_rad``: a trust region on each Gauss–Newton step (the step is scaled down to fit),
+    which
     keeps GN from running away along a weakly constrained direction such as a corridor's axis; off
     (``None``) by default, as the paper.
     """
@@ -174,12 +177,14 @@ def register(
 ) -> RegistrationResult:
     """Align ``source`` (N, 2) to ``target`` (M, 2, or a prepared :class:`TargetCloud`).
 
-    ``initial`` is the starting pose [x, y, θ] of the source frame in the target frame (identity when
+    ``initial`` is the starting pose [x, y, θ] of the source frame in the target frame (identity
+    when
     omitted). ``variant`` picks the matcher: ``svd`` (classical point-to-point ICP, closed-form SVD
     rotation, keeps the last valid transform when the error increases), ``gn_p2p`` (Gauss–Newton
     point-to-point) or ``gn_p2pl`` (Gauss–Newton point-to-plane). ``overrides`` replace fields of
     ``options`` (e.g. ``max_correspondence_distance_m=0.5``). Non-finite source points are dropped.
-    Fewer than ``min_correspondences`` pairs gives a result with ``success=False``, never an exception.
+    Fewer than ``min_correspondences`` pairs gives a result with ``success=False``, never an
+    exception.
     """
     if variant not in VARIANTS:
         raise RegistrationError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}")

@@ -46,7 +46,7 @@ def estimate_normals_2d(points: FloatArray, tree: cKDTree, k: int = 5) -> FloatA
 
 
 class TargetCloud:
-    """A fixed point cloud (N, 2) in metres with its KD-tree and cached normals (k-neighbour PCA)."""
+    """A fixed point cloud (N, 2) in metres with its KD-tree and cached k-neighbour PCA normals."""
 
     def __init__(self, points: ArrayLike, normal_neighbours: int = 5) -> None:
         self.points = _as_points(points, "target")

@@ -1,4 +1,4 @@
-"""Incremental 2D ICP SLAM: scan-to-scan / scan-to-map tracking, map filters, pose graph, live view."""
+"""Incremental 2D ICP SLAM: scan-to-scan / scan-to-map tracking, map filters, pose graph, view."""
 
 from adaptive_slam.slam2d.config import LoopClosureConfig, Slam2DConfig, TrackingConfig
 from adaptive_slam.slam2d.filters import MapFilterConfig, ScanFilterConfig

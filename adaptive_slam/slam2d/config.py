@@ -23,7 +23,8 @@ class TrackingConfig:
     least ``min_inlier_ratio`` of the scan's points lie within ``inlier_distance_m`` of the target
     after alignment; otherwise the correlative matcher searches a window around the prediction and
     ICP refines its result (``fallback="never"`` disables it, ``"always"`` runs it every scan).
-    ``use_odometry``: predict with the log's odometry instead of constant velocity. A new keyframe is
+    ``use_odometry``: predict with the log's odometry instead of constant velocity. A new keyframe
+    is
     taken after ``keyframe_distance_m`` or ``keyframe_angle_rad`` of motion.
     """
 

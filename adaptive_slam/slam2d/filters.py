@@ -2,7 +2,8 @@
 
 - Raw scans: beams with NaN/inf range, a range outside [min_range_m, max_range_m) (a reading at the
   sensor's maximum is "no return"), or a quality below ``min_quality`` are dropped.
-- Redundancy filter: a new map point closer than ``D_min`` (the paper: 0.10 m) to any map point, or to
+- Redundancy filter: a new map point closer than ``D_min`` (the paper: 0.10 m) to any map point, or
+to
   a point inserted before it, is dropped. The paper checks all pairs; here a KD-tree answers it.
 - Radius outlier filter: a map point with fewer than ``N_min`` neighbours within ``R`` is removed.
   The paper gives R = 14 without a unit; we use metres throughout and a default of 0.25 m (see
@@ -70,8 +71,8 @@ def scan_to_points(scan: LaserScan, config: ScanFilterConfig) -> tuple[FloatArra
 
 @dataclass(frozen=True)
 class MapFilterConfig:
-    """The paper's map filters. ``d_min_m``: redundancy distance (paper: 10 cm). ``outlier_radius_m``
-    and ``outlier_min_neighbours``: radius outlier filter (paper: R = 14, unit not stated, and
+    """The paper's map filters. ``d_min_m``: redundancy distance (paper: 10 cm).
+    ``outlier_radius_m`` and ``outlier_min_neighbours``: radius outlier filter (paper: R = 14, unit not stated, and
     N_min = 1). Read as 14 cm, R would remove correct wall points, because the redundancy filter
     leaves neighbouring map points 10–20 cm apart; 0.25 m keeps walls and still removes isolated
     returns (e.g. reflections off glass). Set ``outlier_min_neighbours=0`` to switch it off."""

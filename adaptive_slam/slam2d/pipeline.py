@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from adaptive_slam.datasets.scan import LaserScan
 from adaptive_slam.geometry import se2
 from adaptive_slam.geometry.trajectory import Trajectory2D
-from adaptive_slam.icp2d.correlative import CorrelativeOptions, LikelihoodGrid, correlative_match
+from adaptive_slam.icp2d.correlative import LikelihoodGrid, correlative_match
 from adaptive_slam.icp2d.matchers import RegistrationResult, register
 from adaptive_slam.icp2d.target import TargetCloud
 from adaptive_slam.pipeline import ParamSpec, StepResult, clamp_params
@@ -119,7 +119,9 @@ class Slam2D:
         t = self.config.tracking
         icp = t.icp
         if "max_correspondence_distance_m" in applied:
-            icp = replace(icp, max_correspondence_distance_m=applied["max_correspondence_distance_m"])
+            icp = replace(
+                icp, max_correspondence_distance_m=applied["max_correspondence_distance_m"]
+            )
         if "max_iterations" in applied:
             icp = replace(icp, max_iterations=int(applied["max_iterations"]))
         t = replace(
@@ -162,9 +164,7 @@ class Slam2D:
             pose = self._last_pose
         else:
             kf = len(self.keyframes) - 1
-            self._track.append(
-                (scan.timestamp, kf, se2.between(self.graph.poses[kf], pose))
-            )
+            self._track.append((scan.timestamp, kf, se2.between(self.graph.poses[kf], pose)))
         if self.config.tracking.mode == "scan2scan":
             self._prev_points = TargetCloud(points, self.config.tracking.icp.normal_neighbours)
         stats.update(
@@ -175,7 +175,8 @@ class Slam2D:
             final_error_m=match.icp.final_error,
             inlier_ratio=match.inlier_ratio,
             fallback=match.fallback,
-            is_keyframe=self._track[-1][1] == len(self.keyframes) - 1 and not self._track[-1][2].any(),
+            is_keyframe=self._track[-1][1] == len(self.keyframes) - 1
+            and not self._track[-1][2].any(),
             loop_closed=loop,
         )
         return StepResult(pose.copy(), stats)
@@ -268,7 +269,9 @@ class Slam2D:
         ratio = float(np.mean(dist <= t.inlier_distance_m))
         return _Match(se2.compose(frame, icp.transform), icp, ratio, fallback)
 
-    def _grid_for(self, target: TargetCloud, initial: FloatArray, frame: FloatArray) -> LikelihoodGrid:
+    def _grid_for(
+        self, target: TargetCloud, initial: FloatArray, frame: FloatArray
+    ) -> LikelihoodGrid:
         t = self.config.tracking
         if t.mode == "scan2map" and self._local_grid is not None:
             return self._local_grid
@@ -286,8 +289,7 @@ class Slam2D:
         t = self.config.tracking
         rel = se2.between(self.graph.poses[-1], pose)
         return bool(
-            np.hypot(rel[0], rel[1]) >= t.keyframe_distance_m
-            or abs(rel[2]) >= t.keyframe_angle_rad
+            np.hypot(rel[0], rel[1]) >= t.keyframe_distance_m or abs(rel[2]) >= t.keyframe_angle_rad
         )
 
     def _add_keyframe(self, points: FloatArray, scan: LaserScan, pose: FloatArray) -> bool:

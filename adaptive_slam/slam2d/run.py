@@ -144,8 +144,7 @@ def write_outputs(
             ref = se2.compose_many(np.repeat(anchor[None], len(reference), 0), reference.poses)
         viewer.draw(map_points, run.trajectory.poses, reference=ref)
         viewer.ax.set_title(
-            f"{Path(run.metrics['log']).name}: {run.metrics['mode']}, "
-            f"{len(map_points)} map points"
+            f"{Path(run.metrics['log']).name}: {run.metrics['mode']}, {len(map_points)} map points"
         )
         viewer.save(paths["map_png"])
     finally:

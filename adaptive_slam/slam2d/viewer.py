@@ -1,6 +1,7 @@
 """Live view of the 2D SLAM: current scan, pose, trajectory and the growing map.
 
-matplotlib, because it is already a dependency, draws the same figure in a desktop window (``--view``)
+matplotlib, because it is already a dependency, draws the same figure in a desktop window
+(``--view``)
 and headless into PNG snapshots (tests, CI, remote machines) with no extra viewer process; rerun-sdk
 or a Qt window would add a second code path for the headless case the paper's Qt GUI never had.
 """
@@ -23,7 +24,8 @@ FloatArray = NDArray[np.float64]
 class SlamViewer:
     """Draws SLAM state every ``every`` scans: in a window (``interactive=True``) and/or into
     ``snapshot_dir/frame_NNNNNN.png`` (headless). Map points are read from the SLAM object through
-    ``global_map()`` every ``map_every`` updates (rebuilding the filtered map is the costly part)."""
+    ``global_map()`` every ``map_every`` updates (rebuilding the filtered map is the costly
+    part)."""
 
     def __init__(
         self,
@@ -67,8 +69,9 @@ class SlamViewer:
             self._map = slam.global_map()
         self._updates += 1
         self.draw(self._map, slam.trajectory().poses, se2.transform_points(pose, scan_points), pose)
-        self.ax.set_title(f"scan {n_scan}: x={pose[0]:.2f} m y={pose[1]:.2f} m "
-                          f"θ={np.degrees(pose[2]):.1f}°")
+        self.ax.set_title(
+            f"scan {n_scan}: x={pose[0]:.2f} m y={pose[1]:.2f} m θ={np.degrees(pose[2]):.1f}°"
+        )
         if self.snapshot_dir is not None:
             self.save(self.snapshot_dir / f"frame_{n_scan:06d}.png")
         if self.interactive:
@@ -94,8 +97,14 @@ class SlamViewer:
         if scan_world is not None and len(scan_world):
             ax.scatter(scan_world[:, 0], scan_world[:, 1], s=1.5, c="r", label="scan")
         if pose is not None:
-            ax.arrow(pose[0], pose[1], 0.5 * np.cos(pose[2]), 0.5 * np.sin(pose[2]),
-                     width=0.05, color="b")
+            ax.arrow(
+                pose[0],
+                pose[1],
+                0.5 * np.cos(pose[2]),
+                0.5 * np.sin(pose[2]),
+                width=0.05,
+                color="b",
+            )
         ax.set_aspect("equal")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")

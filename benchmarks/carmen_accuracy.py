@@ -1,0 +1,85 @@
+"""Benchmark 3 (and 2): accuracy and throughput of the 2D SLAM on every shared CARMEN log.
+
+Runs ``adaptive-slam slam2d`` in-process on each ``carmen/*.gz`` of the data root in the given
+modes,
+using only the scans (the logged corrected poses serve as the reference, never as input), and prints
+one Markdown table. Usage::
+
+    python benchmarks/carmen_accuracy.py --out outputs/bench_carmen [--modes scan2scan,scan2map_lc]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from adaptive_slam.cli import main as cli_main
+from adaptive_slam.paths import data_path
+
+MODES = {
+    "scan2scan": ["--mode", "scan2scan", "--no-loop-closure"],
+    "scan2map": ["--mode", "scan2map", "--no-loop-closure"],
+    "scan2map_lc": ["--mode", "scan2map", "--loop-closure"],
+}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", default="outputs/bench_carmen")
+    parser.add_argument("--modes", default="scan2scan,scan2map,scan2map_lc")
+    parser.add_argument("--logs", default="", help="comma-separated log stems (default: all)")
+    args = parser.parse_args()
+    folder = data_path("carmen")
+    if folder is None:
+        print("shared data not found: set ADAPTIVE_SLAM_DATA", file=sys.stderr)
+        return 1
+    logs = sorted(folder.glob("*.gz"))
+    if args.logs:
+        wanted = set(args.logs.split(","))
+        logs = [p for p in logs if p.name.split("-corrected")[0] in wanted]
+    rows = []
+    for log in logs:
+        name = log.name.split("-corrected")[0]
+        for mode in args.modes.split(","):
+            out = Path(args.out) / name / mode
+            argv = [
+                "slam2d",
+                "--log",
+                str(log),
+                "--reference",
+                "log",
+                "--out",
+                str(out),
+                "--no-progress",
+                *MODES[mode],
+            ]
+            if cli_main(argv) != 0:
+                rows.append({"log": name, "mode": mode, "error": True})
+                continue
+            m = json.loads((out / "metrics.json").read_text())
+            rows.append({"log": name, "mode": mode, **m})
+    print(
+        "| log | mode | scans | scans/s | ATE RMSE (m) | RPE trans (m) | RPE rot (°) | "
+        "rel. trans mean ± std (m) | rel. rot mean (°) | loops | fallbacks |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        if r.get("error"):
+            print(f"| {r['log']} | {r['mode']} | failed |")
+            continue
+        print(
+            f"| {r['log']} | {r['mode']} | {r['n_scans']} | {r['scans_per_second']:.0f} | "
+            f"{r['ate_rmse_m']:.3f} | {r['rpe_trans_rmse_m']:.3f} | {r['rpe_rot_rmse_deg']:.2f} | "
+            f"{r['relations_trans_mean_m']:.3f} ± {r['relations_trans_std_m']:.3f} | "
+            f"{r['relations_rot_mean_deg']:.2f} | {r['n_loop_closures']} | {r['n_fallbacks']} |"
+        )
+    summary = Path(args.out) / "summary.json"
+    summary.parent.mkdir(parents=True, exist_ok=True)
+    summary.write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
