@@ -72,7 +72,8 @@ def scan_to_points(scan: LaserScan, config: ScanFilterConfig) -> tuple[FloatArra
 @dataclass(frozen=True)
 class MapFilterConfig:
     """The paper's map filters. ``d_min_m``: redundancy distance (paper: 10 cm).
-    ``outlier_radius_m`` and ``outlier_min_neighbours``: radius outlier filter (paper: R = 14, unit not stated, and
+    ``outlier_radius_m`` and ``outlier_min_neighbours``: radius outlier filter (paper: R = 14,
+    unit not stated, and
     N_min = 1). Read as 14 cm, R would remove correct wall points, because the redundancy filter
     leaves neighbouring map points 10–20 cm apart; 0.25 m keeps walls and still removes isolated
     returns (e.g. reflections off glass). Set ``outlier_min_neighbours=0`` to switch it off."""
