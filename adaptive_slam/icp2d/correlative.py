@@ -202,7 +202,9 @@ def correlative_match(
             best_score = float(fine[j])
     ri, dx, dy = best
     result_pose = pose(x0[0] + dx * res, x0[1] + dy * res, thetas[ri])
-    return CorrelativeResult(result_pose, best_score, n_eval, 1e3 * (time.perf_counter() - start))
+    # report the plain mean likelihood (without the prior weight) of the chosen pose
+    likelihood = float(grid.fine_flat[base[ri] + dx * grid.shape[1] + dy].mean())
+    return CorrelativeResult(result_pose, likelihood, n_eval, 1e3 * (time.perf_counter() - start))
 
 
 __all__ = ["CorrelativeOptions", "CorrelativeResult", "LikelihoodGrid", "correlative_match"]

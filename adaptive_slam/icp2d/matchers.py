@@ -235,6 +235,7 @@ def _iterate(
         )
 
     x_initial = x.copy()
+    best_err, best_x, stall = float("inf"), x.copy(), 0
     for _ in range(opts.max_iterations + 1):
         moved = transform_points(x, src)
         dist, idx = tgt.nearest(moved)
@@ -253,6 +254,16 @@ def _iterate(
         if len(history) > 1 and abs(history[-2] - history[-1]) < opts.tolerance:
             converged = True
             break
+        if err < best_err - opts.tolerance:
+            best_err, best_x, stall = err, x.copy(), 0
+        else:
+            stall += 1
+            if stall >= _STALL_ITERATIONS:
+                # nearest-neighbour correspondences can flip back and forth (a 2-cycle whose error
+                # change stays above the tolerance): stop at the best pose seen
+                converged, message = True, "error stopped decreasing; kept the best transform"
+                history.append(best_err)
+                return finish(best_x, True, message)
         if iterations >= opts.max_iterations:
             message = "maximum iterations reached"
             break
@@ -261,11 +272,13 @@ def _iterate(
         step = _STEPS[variant](x, q, p, None if normals is None else normals[idx[mask]], opts)
         if step is None:
             message = "singular normal equations"
-            return finish(x_prev, bool(history), message)
+            return finish(x_prev, iterations > 0, message)
         x, hess = step
         iterations += 1
     return finish(x, True, message)
 
+
+_STALL_ITERATIONS = 3
 
 StepFn = Callable[
     [FloatArray, FloatArray, FloatArray, "FloatArray | None", IcpOptions],

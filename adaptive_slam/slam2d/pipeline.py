@@ -132,7 +132,7 @@ class Slam2D:
             min_inlier_ratio=applied.get("min_inlier_ratio", t.min_inlier_ratio),
         )
         self.config = replace(self.config, tracking=t)
-        if "local_map_keyframes" in applied:
+        if "local_map_keyframes" in applied and self.keyframes:
             self._rebuild_local_map()
         return applied
 

@@ -65,13 +65,14 @@ class PoseGraph2D:
         """Add the next keyframe at ``initial`` [x, y, θ]; ``odometry`` is its pose in the previous
         keyframe's frame (required except for the first node, which is anchored by a prior)."""
         i = len(self._estimate)
+        if i > 0 and odometry is None:
+            raise ValueError("odometry is required for every node after the first")
         self._values.insert(_key(i), gtsam.Pose2(*initial))
         if i == 0:
             prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-6, 1e-6, 1e-8]))
             self._graph.add(gtsam.PriorFactorPose2(_key(0), gtsam.Pose2(*initial), prior))
         else:
-            if odometry is None:
-                raise ValueError("odometry is required for every node after the first")
+            assert odometry is not None
             self._graph.add(
                 gtsam.BetweenFactorPose2(
                     _key(i - 1), _key(i), gtsam.Pose2(*odometry), self._odom_noise

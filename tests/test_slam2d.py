@@ -1,0 +1,470 @@
+"""Tests of the 2D SLAM: scan and map filters, the pose graph, and ``Slam2D`` on simulated runs.
+
+The simulated hallway run (312 scans) is simulated once per module, and the two full-length SLAM
+runs on it (scan2map with loop closure, scan2scan without) are shared through module fixtures.
+Measured values behind the bounds are noted at each test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+import adaptive_slam.pipeline
+from adaptive_slam.datasets.scan import LaserScan
+from adaptive_slam.errors import ConfigError
+from adaptive_slam.geometry import se2
+from adaptive_slam.geometry.trajectory import Trajectory2D
+from adaptive_slam.metrics import ate
+from adaptive_slam.pipeline import StepResult
+from adaptive_slam.sim import SimulatedRun, make_room, make_room_and_hallway, simulate_run
+from adaptive_slam.slam2d.config import LoopClosureConfig, Slam2DConfig, TrackingConfig
+from adaptive_slam.slam2d.filters import (
+    RedundancyFilteredMap,
+    ScanFilterConfig,
+    radius_outlier_filter,
+    scan_to_points,
+    thin_points,
+)
+from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.pose_graph import PoseGraph2D, PoseGraphConfig
+
+FloatArray = NDArray[np.float64]
+
+
+def min_pair_distance(points: FloatArray) -> float:
+    """Smallest distance between two distinct points (inf for fewer than two points)."""
+    if len(points) < 2:
+        return float("inf")
+    dist, _ = cKDTree(points).query(points, k=2)
+    return float(dist[:, 1].min())
+
+
+def with_tracking(config: Slam2DConfig, **changes: object) -> Slam2DConfig:
+    return replace(config, tracking=replace(config.tracking, **changes))  # type: ignore[arg-type]
+
+
+def without_loops(config: Slam2DConfig) -> Slam2DConfig:
+    return replace(config, loop_closure=replace(config.loop_closure, enabled=False))
+
+
+def run_slam(config: Slam2DConfig, scans: list[LaserScan]) -> tuple[Slam2D, list[StepResult]]:
+    slam = Slam2D(config)
+    return slam, [slam.step(scan) for scan in scans]
+
+
+def reference_of(scans: list[LaserScan]) -> Trajectory2D:
+    """The true poses of ``scans`` (their ``logged_pose``) at their timestamps."""
+    poses = np.array([scan.logged_pose for scan in scans], dtype=float)
+    return Trajectory2D(np.array([scan.timestamp for scan in scans]), poses)
+
+
+# --------------------------------------------------------------------------------------------------
+# Scan filter
+# --------------------------------------------------------------------------------------------------
+
+
+def test_scan_to_points_drops_and_counts_each_rule() -> None:
+    ranges = np.array([np.nan, np.inf, 0.05, 1.0, 12.0, 13.0, 2.0, 3.0, 0.0, 4.0])
+    quality = np.array([10, 10, 10, 200, 10, 10, 5, 150, 0, 90], dtype=float)
+    angles = np.deg2rad(np.arange(10) * 10.0)
+    angles[9] = np.nan  # a non-finite angle counts as a non-finite beam
+    scan = LaserScan(ranges=ranges, angles=angles, quality=quality, max_range_m=12.0)
+    points, stats = scan_to_points(scan, ScanFilterConfig(min_range_m=0.1, min_quality=50))
+    # kept: 1.0 m at 30 deg and 3.0 m at 70 deg
+    np.testing.assert_allclose(
+        points,
+        [
+            [np.cos(np.deg2rad(30)), np.sin(np.deg2rad(30))],
+            [3 * np.cos(np.deg2rad(70)), 3 * np.sin(np.deg2rad(70))],
+        ],
+        atol=1e-12,
+    )
+    assert stats.n_beams == 10
+    assert stats.n_kept == 2
+    assert stats.n_nonfinite == 3  # NaN range, inf range, NaN angle
+    assert stats.n_out_of_range == 4  # 0.05 (< min), 12.0 (= max: no return), 13.0, 0.0
+    assert stats.n_low_quality == 1  # 2.0 m with quality 5
+    assert stats.n_kept + stats.n_nonfinite + stats.n_out_of_range + stats.n_low_quality == 10
+
+
+def test_scan_to_points_max_range_config_and_sensor_limit() -> None:
+    ranges = np.array([1.0, 4.9, 5.0, 7.0, 11.9])
+    scan = LaserScan(ranges=ranges, angles=np.zeros(5), max_range_m=12.0)
+    pts, stats = scan_to_points(scan, ScanFilterConfig(max_range_m=5.0))
+    np.testing.assert_allclose(pts[:, 0], [1.0, 4.9])
+    assert stats.n_out_of_range == 3
+    # a configured limit beyond the sensor's cannot keep readings at the sensor's maximum
+    scan_short = LaserScan(ranges=ranges, angles=np.zeros(5), max_range_m=7.0)
+    pts, _ = scan_to_points(scan_short, ScanFilterConfig(max_range_m=30.0))
+    np.testing.assert_allclose(pts[:, 0], [1.0, 4.9, 5.0])
+    # quality ignored when min_quality is 0 or the scan has none
+    _, stats = scan_to_points(scan, ScanFilterConfig(min_quality=100))
+    assert stats.n_low_quality == 0 and stats.n_kept == 5
+
+
+# --------------------------------------------------------------------------------------------------
+# Map filters
+# --------------------------------------------------------------------------------------------------
+
+
+def test_thin_points_greedy_in_order() -> None:
+    pts = np.array([[0.0, 0.0], [0.06, 0.0], [0.12, 0.0], [0.5, 0.5], [0.5, 0.55]])
+    kept = thin_points(pts, 0.1)
+    # 0.06 is dropped by 0.0; 0.12 is 0.06 from a *dropped* point and 0.12 from 0.0, so it stays
+    np.testing.assert_array_equal(kept, pts[[0, 2, 3]])
+    assert min_pair_distance(kept) >= 0.1
+    np.testing.assert_array_equal(thin_points(pts, 0.0), pts)
+
+
+@pytest.mark.parametrize("merge_every", [50, 4096])
+def test_redundancy_map_never_leaves_close_points(merge_every: int) -> None:
+    rng = np.random.default_rng(0)
+    d_min = 0.1
+    gmap = RedundancyFilteredMap(d_min, merge_every=merge_every)
+    total = 0
+    for _ in range(8):
+        batch = rng.uniform(0.0, 3.0, (150, 2))
+        total += gmap.insert(batch)
+        assert min_pair_distance(gmap.points) >= d_min
+    assert len(gmap) == total == len(gmap.points)
+    assert 0 < total < 8 * 150
+    # a point farther than d_min from every map point is kept, a closer one is not
+    far = np.array([[10.0, 10.0]])
+    assert gmap.insert(far) == 1
+    assert gmap.insert(far + [0.5 * d_min, 0.0]) == 0
+    assert gmap.insert(far + [1.5 * d_min, 0.0]) == 1
+    np.testing.assert_array_equal(gmap.points[-2:], [[10.0, 10.0], [10.15, 10.0]])
+    assert min_pair_distance(gmap.points) >= d_min
+
+
+def test_redundancy_map_keeps_every_point_of_a_sparse_batch() -> None:
+    grid = np.stack(np.meshgrid(np.arange(5.0), np.arange(4.0)), axis=-1).reshape(-1, 2) * 0.3
+    gmap = RedundancyFilteredMap(0.1)
+    assert gmap.insert(grid) == 20
+    assert gmap.insert(grid + 0.05) == 0  # each 7 cm from a map point
+    np.testing.assert_array_equal(gmap.points, grid)
+
+
+def test_radius_outlier_filter() -> None:
+    line = np.column_stack([np.linspace(0.0, 2.0, 21), np.zeros(21)])  # 0.1 m spacing
+    isolated = np.array([[1.0, 1.0]])
+    out = radius_outlier_filter(np.vstack([line, isolated]), radius_m=0.25, min_neighbours=1)
+    np.testing.assert_array_equal(out, line)
+    pair = np.array([[5.0, 5.0], [5.2, 5.0]])
+    out = radius_outlier_filter(np.vstack([line, pair]), radius_m=0.25, min_neighbours=1)
+    assert len(out) == 23  # a pair within R keeps each other
+    out = radius_outlier_filter(np.vstack([line, pair]), radius_m=0.25, min_neighbours=2)
+    np.testing.assert_array_equal(out, line)  # line points have >= 2 neighbours, the pair 1
+    np.testing.assert_array_equal(radius_outlier_filter(isolated, 0.25, 0), isolated)
+
+
+# --------------------------------------------------------------------------------------------------
+# Pose graph
+# --------------------------------------------------------------------------------------------------
+
+
+def square_graph(
+    config: PoseGraphConfig, loop: FloatArray | None, heading_error_deg: float = 3.0
+) -> FloatArray:
+    """Four 2 m odometry edges turning 90° + ``heading_error_deg`` each; optional loop edge 0→4."""
+    odo = se2.pose(2.0, 0.0, np.deg2rad(90.0 + heading_error_deg))
+    graph = PoseGraph2D(config)
+    pose = np.zeros(3)
+    graph.add_node(pose)
+    for _ in range(4):
+        pose = se2.compose(pose, odo)
+        graph.add_node(pose, odo)
+    if loop is not None:
+        graph.add_loop(0, 4, loop)
+        assert graph.n_loops == 1
+    return graph.optimize(extra_iterations=3).copy()
+
+
+def pose_distance(a: FloatArray, b: FloatArray) -> float:
+    d = a - b
+    d[..., 2] = se2.wrap_angle(d[..., 2])
+    return float(np.abs(d).max())
+
+
+def test_pose_graph_square_loop_closes() -> None:
+    # heading error 3 deg per edge (12 deg at the end), odometry heading sigma 0.05 rad, so ~1
+    # sigma per edge; loop kernel width 10 sigma. Measured end error: 0.29 m / 12 deg without the
+    # loop edge, 0.3 mm / 0.12 deg with it.
+    config = PoseGraphConfig(odom_sigma_theta_rad=0.05, loop_cauchy_k=10.0)
+    open_chain = square_graph(config, None)
+    closed = square_graph(config, np.zeros(3))
+    np.testing.assert_allclose(open_chain[0], 0.0, atol=1e-9)  # anchored first node
+    np.testing.assert_allclose(closed[0], 0.0, atol=1e-9)
+    end_open = se2.between(open_chain[0], open_chain[4])
+    end_closed = se2.between(closed[0], closed[4])
+    assert np.hypot(*end_open[:2]) > 0.2
+    assert np.hypot(*end_closed[:2]) < 0.01
+    assert abs(np.degrees(se2.wrap_angle(end_closed[2]))) < 0.5
+    assert np.hypot(*end_closed[:2]) < 0.1 * np.hypot(*end_open[:2])
+
+
+def test_pose_graph_cauchy_kernel_downweights_a_wrong_loop() -> None:
+    # measured: a wrong loop edge (3 m, 3 m, 1.5 rad) moves the poses by 7 mm with the default
+    # kernel width (1 sigma), by 2.8 m with an almost quadratic one (k = 1000)
+    wrong = se2.pose(3.0, 3.0, 1.5)
+    base = PoseGraphConfig(odom_sigma_theta_rad=0.05)
+    reference = square_graph(base, None)
+    robust = square_graph(base, wrong)
+    quadratic = square_graph(replace(base, loop_cauchy_k=1000.0), wrong)
+    assert pose_distance(robust, reference) < 0.05
+    assert pose_distance(quadratic, reference) > 1.0
+
+
+def test_pose_graph_chain_without_loop() -> None:
+    graph = PoseGraph2D()
+    assert graph.add_node(np.zeros(3)) == 0
+    assert graph.add_node(np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])) == 1
+    poses = graph.optimize()
+    assert len(graph) == 2
+    np.testing.assert_allclose(poses, [[0, 0, 0], [1, 0, 0]], atol=1e-9)
+
+
+def test_pose_graph_requires_odometry_after_first_node() -> None:
+    graph = PoseGraph2D()
+    graph.add_node(np.zeros(3))
+    with pytest.raises(ValueError, match="odometry"):
+        graph.add_node(np.ones(3))
+
+
+def test_pose_graph_usable_after_rejected_node() -> None:
+    graph = PoseGraph2D()
+    graph.add_node(np.zeros(3))
+    with pytest.raises(ValueError, match="odometry"):
+        graph.add_node(np.ones(3))
+    assert len(graph) == 1
+    graph.add_node(np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+    poses = graph.optimize()
+    assert len(graph) == 2
+    np.testing.assert_allclose(poses, [[0, 0, 0], [1, 0, 0]], atol=1e-9)
+
+
+# --------------------------------------------------------------------------------------------------
+# Slam2D on the simulated hallway
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class HallwayResult:
+    slam: Slam2D
+    steps: list[StepResult]
+    ate_rmse_m: float
+
+
+@pytest.fixture(scope="module")
+def hallway() -> SimulatedRun:
+    return simulate_run(make_room_and_hallway(0), seed=0)
+
+
+@pytest.fixture(scope="module")
+def scan2map_run(hallway: SimulatedRun) -> HallwayResult:
+    slam, steps = run_slam(Slam2DConfig(), hallway.scans)
+    return HallwayResult(slam, steps, ate(hallway.ground_truth, slam.trajectory()).rmse_m)
+
+
+@pytest.fixture(scope="module")
+def scan2scan_run(hallway: SimulatedRun) -> HallwayResult:
+    config = without_loops(with_tracking(Slam2DConfig(), mode="scan2scan"))
+    slam, steps = run_slam(config, hallway.scans)
+    return HallwayResult(slam, steps, ate(hallway.ground_truth, slam.trajectory()).rmse_m)
+
+
+def test_hallway_scan2map_with_loop_closure(
+    hallway: SimulatedRun, scan2map_run: HallwayResult
+) -> None:
+    slam = scan2map_run.slam
+    assert len(hallway) == 312
+    # measured: ATE RMSE 0.0059 m (max 0.015 m), 3 loop closures in 61 attempts, no fallback
+    assert scan2map_run.ate_rmse_m < 0.05
+    assert slam.counters["n_loop_closures"] > 0
+    assert slam.counters["n_loop_closures"] == sum(
+        bool(s.stats.get("loop_closed")) for s in scan2map_run.steps
+    )
+    assert slam.counters["n_scans"] == 312
+    assert slam.counters["n_skipped_scans"] == 0
+    assert len(slam.trajectory()) == 312
+    assert slam.graph.n_loops == slam.counters["n_loop_closures"]
+    # keyframes every 0.3 m or 0.26 rad over 37.4 m: between 37.4 / 0.3 / 2 and 37.4 / 0.12
+    assert 60 < len(slam.keyframes) < 312
+    # the first pose is the origin; the loop closes (the last pose within one step of the first
+    # in the world, so within one step of the origin in the SLAM's frame)
+    traj = slam.trajectory().poses
+    np.testing.assert_allclose(traj[0], 0.0, atol=1e-9)
+    assert np.hypot(*traj[-1, :2]) < 0.12 + 0.05
+
+
+def test_hallway_global_map_is_filtered(scan2map_run: HallwayResult) -> None:
+    gmap = scan2map_run.slam.global_map()
+    assert gmap.ndim == 2 and gmap.shape[1] == 2 and len(gmap) > 200
+    assert min_pair_distance(gmap) >= Slam2DConfig().map_filter.d_min_m
+    assert scan2map_run.slam.global_map() is gmap  # cached while no pose changes
+    local = scan2map_run.slam.local_map()
+    assert 0 < len(local)
+    assert min_pair_distance(local) > 0.0
+
+
+def test_hallway_scan2scan_without_loop_closure(
+    scan2map_run: HallwayResult, scan2scan_run: HallwayResult
+) -> None:
+    slam = scan2scan_run.slam
+    # measured: ATE RMSE 0.069 m (max 0.10 m), about 12x the scan2map + loop closure run
+    assert scan2scan_run.ate_rmse_m < 0.2
+    assert slam.counters["n_loop_attempts"] == 0
+    assert slam.counters["n_loop_closures"] == 0
+    assert slam.local_map().shape == (0, 2)  # no local map in scan2scan mode
+    assert scan2map_run.ate_rmse_m < scan2scan_run.ate_rmse_m
+
+
+def test_step_stats_record(scan2map_run: HallwayResult) -> None:
+    first, later = scan2map_run.steps[0], scan2map_run.steps[10]
+    assert first.stats["is_keyframe"] and not first.skipped
+    np.testing.assert_array_equal(first.pose, np.zeros(3))
+    for key in ("time_ms", "iterations", "n_correspondences", "inlier_ratio", "fallback"):
+        assert key in later.stats
+    assert later.stats["inlier_ratio"] > 0.9
+    assert later.stats["n_points"] > 100
+
+
+# --------------------------------------------------------------------------------------------------
+# Large motion: every 5th / 8th scan of the hallway run
+# --------------------------------------------------------------------------------------------------
+
+
+def test_large_motion_every_fifth_scan(hallway: SimulatedRun) -> None:
+    scans = hallway.scans[::5]
+    truth = reference_of(scans)
+    steps = se2.between_many(truth.poses[:-1], truth.poses[1:])
+    assert np.hypot(steps[:, 0], steps[:, 1]).max() == pytest.approx(0.6, abs=1e-6)
+    assert np.degrees(np.abs(steps[:, 2]).max()) > 30.0  # measured 34.4 deg
+    slam, _ = run_slam(Slam2DConfig(), scans)
+    # measured: ATE 0.0067 m; the two local hypotheses (constant velocity, no motion) suffice
+    # here, so fallback="never" gives the same result on this stride (not asserted to differ)
+    assert ate(truth, slam.trajectory()).rmse_m < 0.05
+
+
+def test_large_motion_correlative_fallback_needed_every_eighth_scan(hallway: SimulatedRun) -> None:
+    scans = hallway.scans[::8]
+    truth = reference_of(scans)
+    config = without_loops(Slam2DConfig())
+    auto, _ = run_slam(config, scans)
+    never, _ = run_slam(with_tracking(config, fallback="never"), scans)
+    ate_auto = ate(truth, auto.trajectory()).rmse_m
+    ate_never = ate(truth, never.trajectory()).rmse_m
+    # measured: auto 0.0093 m with 5 fallbacks; never 4.7 m (lost at a turn)
+    assert auto.counters["n_fallbacks"] > 0
+    assert never.counters["n_fallbacks"] == 0
+    assert never.counters["n_poor_matches"] > 0
+    assert ate_auto < 0.05
+    assert ate_never > 10 * ate_auto
+
+
+# --------------------------------------------------------------------------------------------------
+# Pipeline protocol, parameters and skipped scans
+# --------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def room_scans() -> list[LaserScan]:
+    return simulate_run(make_room(0), n_scans=20, seed=0).scans
+
+
+def test_slam_implements_pipeline_protocol() -> None:
+    slam = Slam2D()
+    assert isinstance(slam, adaptive_slam.pipeline.Pipeline)
+    names = [spec.name for spec in slam.param_space]
+    assert set(names) == set(slam.params)
+    for spec in slam.param_space:
+        assert spec.low <= slam.params[spec.name] <= spec.high
+
+
+def test_set_params_clamps_and_rejects_unknown(room_scans: list[LaserScan]) -> None:
+    slam = Slam2D()
+    for scan in room_scans[:3]:
+        slam.step(scan)
+    applied = slam.set_params(max_iterations=1000, min_inlier_ratio=0.0, keyframe_distance_m=0.5)
+    assert applied == {"max_iterations": 100.0, "min_inlier_ratio": 0.1, "keyframe_distance_m": 0.5}
+    assert slam.params["max_iterations"] == 100.0
+    assert slam.config.tracking.icp.max_iterations == 100
+    assert isinstance(slam.config.tracking.icp.max_iterations, int)
+    assert slam.config.tracking.min_inlier_ratio == 0.1
+    applied = slam.set_params(max_iterations=7.4)
+    assert applied["max_iterations"] == 7.0  # integer parameter: rounded
+    with pytest.raises(ConfigError, match="no_such_param"):
+        slam.set_params(no_such_param=1.0)
+    assert slam.params["max_iterations"] == 7.0  # unchanged by the failed call
+
+
+def test_set_local_map_keyframes_rebuilds_local_map(room_scans: list[LaserScan]) -> None:
+    slam, _ = run_slam(Slam2DConfig(), room_scans)
+    assert len(slam.keyframes) >= 3
+    before = len(slam.local_map())
+    slam.set_params(local_map_keyframes=1)
+    after = len(slam.local_map())
+    assert after < before
+    assert after <= len(slam.keyframes[-1].points)  # the last keyframe alone, voxel-thinned
+    assert slam.params["local_map_keyframes"] == 1.0
+
+
+def test_set_local_map_keyframes_before_first_scan() -> None:
+    slam = Slam2D()
+    assert slam.set_params(local_map_keyframes=5) == {"local_map_keyframes": 5.0}
+    assert slam.params["local_map_keyframes"] == 5.0
+
+
+def _broken_scans(template: LaserScan) -> list[LaserScan]:
+    nan = replace(template, ranges=np.full(len(template), np.nan), index=100)
+    zero = replace(template, ranges=np.zeros(len(template)), index=101)
+    few = template.ranges.copy()
+    few[5:] = 0.0  # 5 valid beams < min_points = 10
+    return [nan, zero, replace(template, ranges=few, index=102)]
+
+
+def test_invalid_scans_are_skipped_and_counted(room_scans: list[LaserScan]) -> None:
+    slam = Slam2D()
+    broken = _broken_scans(room_scans[0])
+    first = slam.step(broken[0])  # before any valid scan
+    assert first.skipped
+    np.testing.assert_array_equal(first.pose, np.zeros(3))
+    for scan in room_scans[:5]:
+        slam.step(scan)
+    last_pose = slam.step(room_scans[5]).pose
+    for scan in broken:
+        result = slam.step(scan)
+        assert result.skipped
+        assert "valid beams" in result.stats["skip_reason"]
+        np.testing.assert_allclose(result.pose, last_pose)  # the last estimate, unchanged
+    after = slam.step(room_scans[6])
+    assert not after.skipped
+    c = slam.counters
+    assert c["n_skipped_scans"] == 4
+    assert c["n_scans"] == 7
+    assert c["n_invalid_beams"] == 2 * len(room_scans[0])  # the two all-NaN scans
+    assert len(slam.trajectory()) == 7
+    truth = reference_of(room_scans[:7])
+    rel = se2.between(truth.poses[0], truth.poses[6])
+    np.testing.assert_allclose(after.pose[:2], rel[:2], atol=0.03)
+
+
+def test_empty_scan_is_skipped() -> None:
+    slam = Slam2D()
+    result = slam.step(LaserScan(ranges=np.zeros(0), angles=np.zeros(0)))
+    assert result.skipped and slam.counters["n_skipped_scans"] == 1
+    assert len(slam.trajectory()) == 0
+    assert slam.global_map().shape == (0, 2)
+
+
+def test_config_dataclass_defaults_are_frozen() -> None:
+    config = Slam2DConfig()
+    assert isinstance(config.tracking, TrackingConfig)
+    assert isinstance(config.loop_closure, LoopClosureConfig)
+    with pytest.raises(AttributeError):
+        config.tracking.mode = "scan2scan"  # type: ignore[misc]
