@@ -191,7 +191,7 @@ class World2D:
             tris[0::2] = np.stack([base, base + 1, base + 2], axis=1)
             tris[1::2] = np.stack([base, base + 2, base + 3], axis=1)
             scene = o3d.t.geometry.RaycastingScene()
-            scene.add_triangles(o3d.core.Tensor(verts), o3d.core.Tensor(tris))
+            scene.add_triangles(o3d.core.Tensor.from_numpy(verts), o3d.core.Tensor.from_numpy(tris))
             self._scene = scene
         return self._scene
 
