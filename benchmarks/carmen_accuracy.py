@@ -59,7 +59,7 @@ def main() -> int:
                 rows.append({"log": name, "mode": mode, "error": True})
                 continue
             m = json.loads((out / "metrics.json").read_text())
-            rows.append({"log": name, "mode": mode, **m})
+            rows.append({**m, "log": name, "mode": mode})
     print(
         "| log | mode | scans | scans/s | ATE RMSE (m) | RPE trans (m) | RPE rot (°) | "
         "rel. trans mean ± std (m) | rel. rot mean (°) | loops | fallbacks |"

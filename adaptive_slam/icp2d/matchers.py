@@ -41,7 +41,11 @@ class IcpOptions:
     ``max_step_rad``: a trust region on each Gauss–Newton step (the step is scaled down to fit),
     which
     keeps GN from running away along a weakly constrained direction such as a corridor's axis; off
-    (``None``) by default, as the paper.
+    (``None``) by default, as the paper. ``degeneracy_ratio``: solution remapping (Zhang, Kaess &
+    Singh, ICRA 2016) — a translation direction whose eigenvalue of the translational information
+    (the Schur complement of H on x, y) is below this fraction of the largest is not updated, so in
+    a straight corridor the along-axis motion stays at the initial guess instead of sliding to
+    whichever door frame fits; off by default.
     """
 
     max_iterations: int = 100
@@ -53,6 +57,7 @@ class IcpOptions:
     min_correspondences: int = 3
     max_step_m: float | None = None
     max_step_rad: float | None = None
+    degeneracy_ratio: float | None = None
 
     def __post_init__(self) -> None:
         if self.max_iterations < 1:
@@ -301,6 +306,18 @@ def _solve(hess: FloatArray, grad: FloatArray) -> FloatArray | None:
     return np.asarray(-np.linalg.solve(hess, grad))
 
 
+def _remap_degenerate(delta: FloatArray, hess: FloatArray, ratio: float) -> FloatArray:
+    # translational information with the rotation marginalised out (Schur complement)
+    h_tt = hess[:2, :2] - np.outer(hess[:2, 2], hess[2, :2]) / max(hess[2, 2], 1e-12)
+    evals, evecs = np.linalg.eigh(h_tt)
+    if evals[0] >= ratio * evals[1]:
+        return delta
+    strong = evecs[:, 1]
+    out = delta.copy()
+    out[:2] = strong * float(strong @ delta[:2])
+    return out
+
+
 def _limit_step(delta: FloatArray, opts: IcpOptions) -> FloatArray:
     scale = 1.0
     if opts.max_step_m is not None:
@@ -321,6 +338,8 @@ def _step_gn_p2p(
     delta = _solve(hess, grad)
     if delta is None:
         return None
+    if opts.degeneracy_ratio is not None:
+        delta = _remap_degenerate(delta, hess, opts.degeneracy_ratio)
     new = x + _limit_step(delta, opts)
     new[2] = float(wrap_angle(new[2]))
     return new, hess
@@ -339,6 +358,8 @@ def _step_gn_p2pl(
     delta = _solve(hess, grad)
     if delta is None:
         return None
+    if opts.degeneracy_ratio is not None:
+        delta = _remap_degenerate(delta, hess, opts.degeneracy_ratio)
     new = x + _limit_step(delta, opts)
     new[2] = float(wrap_angle(new[2]))
     return new, hess

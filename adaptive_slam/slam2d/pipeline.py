@@ -231,10 +231,12 @@ class Slam2D:
         initial = se2.between(frame, prediction)
         best: _Match | None = None
         if t.fallback != "always":
-            # two local hypotheses: the prediction and "no motion" (logs that keep a scan per metre
-            # or per turn alternate straight runs and turns on the spot, which defeats a
-            # constant-velocity guess)
-            for guess in (initial, se2.between(frame, self._last_pose)):
+            # local hypotheses, in order: the prediction, its translation alone, its rotation
+            # alone, and no motion. Logs that keep a scan per metre or per turn alternate straight
+            # runs and turns on the spot, which defeats a single constant-velocity guess; the
+            # first hypothesis whose match is good wins, so a straight corridor (where every
+            # along-axis shift fits) keeps the predicted motion rather than stopping.
+            for guess in self._hypotheses(prediction, frame):
                 m = self._refine(points, target, guess, frame, fallback=False)
                 if best is None or m.inlier_ratio > best.inlier_ratio:
                     best = m
@@ -254,6 +256,20 @@ class Slam2D:
         if best is None or alt.inlier_ratio > best.inlier_ratio + t.fallback_margin:
             return alt
         return best
+
+    def _hypotheses(self, prediction: FloatArray, frame: FloatArray) -> list[FloatArray]:
+        last = self._last_pose
+        m = self._motion
+        guesses = [prediction]
+        if self.config.tracking.use_odometry:
+            guesses.append(last)
+        else:
+            guesses += [
+                se2.compose(last, np.array([m[0], m[1], 0.0])),
+                se2.compose(last, np.array([0.0, 0.0, m[2]])),
+                last,
+            ]
+        return [se2.between(frame, g) for g in guesses]
 
     def _refine(
         self,
