@@ -49,6 +49,11 @@ slam:
     local_map_voxel_m: 0.05
     keyframe_distance_m: 0.3
     keyframe_angle_rad: 0.26
+    min_information_ratio: 0.001
+    motion_prior: drive_or_turn
+    degenerate_ratio: 0.05
+    turn_threshold_rad: 0.25
+    speed_window: 20
   map_filter:
     d_min_m: 0.1
     outlier_radius_m: 0.25
@@ -63,11 +68,11 @@ slam:
     window_theta_rad: 0.5
     min_inlier_ratio: 0.65
     min_correlative_score: 0.5
-    attempt_every: 1
+    attempt_every: 3
   pose_graph:
     odom_sigma_xy_m: 0.05
     odom_sigma_theta_rad: 0.01
     loop_sigma_xy_m: 0.05
     loop_sigma_theta_rad: 0.01
-    loop_cauchy_k: 1.0
+    loop_cauchy_k: 3.0
     relinearize_skip: 1

@@ -123,6 +123,9 @@ class LikelihoodGrid:
         return float(self.fine_flat[self.flat(self.cells(points))].mean())
 
 
+_BATCH = 32
+
+
 def _prior(delta: NDArray[np.floating], sigma: float | None) -> FloatArray:
     if sigma is None:
         return np.ones_like(delta, dtype=float)
@@ -134,10 +137,13 @@ def correlative_match(
     target: ArrayLike | LikelihoodGrid,
     initial: ArrayLike | None = None,
     options: CorrelativeOptions | None = None,
+    min_score: float | None = None,
 ) -> CorrelativeResult:
     """Search the window around ``initial`` for the pose that best lays ``source`` (N, 2) onto
     ``target`` (M, 2, or a prebuilt :class:`LikelihoodGrid` that covers the window); returns a
     :class:`CorrelativeResult` whose score is the mean fine likelihood of the source points.
+    With ``min_score``, the search stops as soon as no candidate can reach it (then the result is
+    the initial guess with score 0).
     """
     start = time.perf_counter()
     opts = options or CorrelativeOptions()
@@ -180,26 +186,33 @@ def correlative_match(
         rot_w[:, None]
         * _prior(np.hypot(nearest[:, 0], nearest[:, 1]), opts.prior_sigma_xy_m)[None, :]
     )
-    order = np.argsort(coarse_scores, axis=None)[::-1]
+    flat_scores = coarse_scores.ravel()
+    order = np.argsort(flat_scores)[::-1]
     block = np.stack(np.meshgrid(np.arange(f), np.arange(f), indexing="ij"), -1).reshape(-1, 2)
     block_flat = block[:, 0] * grid.shape[1] + block[:, 1]
     best_score, best = -1.0, (0, 0, 0)
     n_eval = 0
-    for flat in order:
-        ri, ti = np.unravel_index(flat, coarse_scores.shape)
-        if coarse_scores[ri, ti] <= best_score:
+    floor = -1.0 if min_score is None else float(min_score)
+    # refine coarse candidates in batches of descending bound, until the next bound cannot beat
+    # the best fine score (or the caller's minimum score)
+    for first in range(0, len(order), _BATCH):
+        batch = order[first : first + _BATCH]
+        batch = batch[flat_scores[batch] > max(best_score, floor)]
+        if len(batch) == 0:
             break
-        cand = offs_flat[ti] + block_flat  # fine offsets under this coarse cell
-        fine = grid.fine_flat[base[ri][None, :] + cand[:, None]].mean(axis=1)
-        cand_xy = (offs[ti] + block) * res
-        fine = (
-            fine * rot_w[ri] * _prior(np.hypot(cand_xy[:, 0], cand_xy[:, 1]), opts.prior_sigma_xy_m)
-        )
-        n_eval += len(cand)
-        j = int(np.argmax(fine))
-        if fine[j] > best_score:
-            best = (int(ri), int(offs[ti, 0] + block[j, 0]), int(offs[ti, 1] + block[j, 1]))
-            best_score = float(fine[j])
+        ri, ti = np.unravel_index(batch, coarse_scores.shape)
+        cand = offs_flat[ti][:, None] + block_flat[None, :]  # (B, f²)
+        vals = grid.fine_flat[base[ri][:, None, :] + cand[:, :, None]].mean(axis=2)  # (B, f²)
+        cand_xy = (offs[ti][:, None, :] + block[None, :, :]) * res
+        vals = vals * rot_w[ri][:, None]
+        vals = vals * _prior(np.hypot(cand_xy[..., 0], cand_xy[..., 1]), opts.prior_sigma_xy_m)
+        n_eval += vals.size
+        b, j = np.unravel_index(int(np.argmax(vals)), vals.shape)
+        if vals[b, j] > best_score:
+            best_score = float(vals[b, j])
+            best = (int(ri[b]), int(offs[ti[b], 0] + block[j, 0]), int(offs[ti[b], 1] + block[j, 1]))
+    if best_score < 0:
+        return CorrelativeResult(x0.copy(), 0.0, n_eval, 1e3 * (time.perf_counter() - start))
     ri, dx, dy = best
     result_pose = pose(x0[0] + dx * res, x0[1] + dy * res, thetas[ri])
     # report the plain mean likelihood (without the prior weight) of the chosen pose

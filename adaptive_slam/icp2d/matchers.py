@@ -301,7 +301,10 @@ def _step_svd(
 
 
 def _solve(hess: FloatArray, grad: FloatArray) -> FloatArray | None:
-    if not np.all(np.isfinite(hess)) or np.linalg.cond(hess) > 1e12:
+    # a cheap singularity test (np.linalg.cond costs an SVD per iteration): det(H) relative to the
+    # cube of its scale
+    scale = float(np.trace(hess))
+    if not np.isfinite(scale) or scale <= 0 or abs(np.linalg.det(hess)) < 1e-12 * scale**3:
         return None
     return np.asarray(-np.linalg.solve(hess, grad))
 

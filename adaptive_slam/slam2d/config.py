@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from adaptive_slam.icp2d.correlative import CorrelativeOptions
 from adaptive_slam.icp2d.matchers import IcpOptions
 from adaptive_slam.slam2d.filters import MapFilterConfig, ScanFilterConfig
@@ -25,7 +27,13 @@ class TrackingConfig:
     ICP refines its result (``fallback="never"`` disables it, ``"always"`` runs it every scan).
     ``use_odometry``: predict with the log's odometry instead of constant velocity. A new keyframe
     is
-    taken after ``keyframe_distance_m`` or ``keyframe_angle_rad`` of motion.
+    taken after ``keyframe_distance_m`` or ``keyframe_angle_rad`` of motion. The odometry edge of a
+    keyframe carries the shape of the match's translational information, its weakest direction
+    floored at ``min_information_ratio`` of the strongest. A match whose weakest translational
+    information is below ``degenerate_ratio`` of the strongest is degenerate (a straight corridor);
+    with ``motion_prior="drive_or_turn"`` its unobservable direction comes from the robot's recent
+    speed along its heading when it turned less than ``turn_threshold_rad``, and zero otherwise
+    (speed: median over the last ``speed_window`` well-constrained straight steps).
     """
 
     variant: str = "gn_p2pl"
@@ -43,18 +51,26 @@ class TrackingConfig:
     )
     correlative: CorrelativeOptions = field(
         default_factory=lambda: CorrelativeOptions(
-            window_xy_m=1.6, prior_sigma_xy_m=3.0, prior_sigma_theta_rad=1.5
+            window_xy_m=1.6,
+            window_theta_rad=float(np.deg2rad(60.0)),
+            prior_sigma_xy_m=None,
+            prior_sigma_theta_rad=None,
         )
     )
     fallback: Literal["auto", "never", "always"] = "auto"
-    fallback_margin: float = 0.1
+    fallback_margin: float = 0.0
     inlier_distance_m: float = 0.1
-    min_inlier_ratio: float = 0.6
+    min_inlier_ratio: float = 0.9
     use_odometry: bool = False
     local_map_keyframes: int = 15
     local_map_voxel_m: float = 0.05
     keyframe_distance_m: float = 0.3
     keyframe_angle_rad: float = 0.26
+    min_information_ratio: float = 1e-3
+    motion_prior: Literal["constant_velocity", "drive_or_turn"] = "drive_or_turn"
+    degenerate_ratio: float = 0.05
+    turn_threshold_rad: float = 0.25
+    speed_window: int = 20
 
 
 @dataclass(frozen=True)
@@ -63,8 +79,11 @@ class LoopClosureConfig:
     current one and within ``search_radius_m`` of its estimated pose; the nearest ``max_candidates``
     are verified by correlative search (window ``window_xy_m`` / ``window_theta_rad``) and ICP
     against a submap of the candidate and its ``submap_half_width`` neighbours on each side, and
-    accepted when the inlier ratio reaches ``min_inlier_ratio``. At most one closure is attempted
-    every ``attempt_every`` keyframes."""
+    accepted when the inlier ratio reaches ``min_inlier_ratio`` and the correction it implies
+    (measured relative pose against the current estimate) stays within ``max_correction_m +
+    correction_m_per_m·d`` and ``max_correction_rad + correction_rad_per_m·d`` for a path of d
+    metres between the two keyframes. At most one closure is attempted every ``attempt_every``
+    keyframes."""
 
     enabled: bool = True
     search_radius_m: float = 5.0
@@ -73,9 +92,13 @@ class LoopClosureConfig:
     submap_half_width: int = 5
     window_xy_m: float = 1.5
     window_theta_rad: float = 0.5
-    min_inlier_ratio: float = 0.65
+    min_inlier_ratio: float = 0.85
     min_correlative_score: float = 0.5
-    attempt_every: int = 1
+    attempt_every: int = 3
+    max_correction_m: float = 0.3
+    correction_m_per_m: float = 0.05
+    max_correction_rad: float = 0.1
+    correction_rad_per_m: float = 0.005
 
 
 @dataclass(frozen=True)

@@ -62,6 +62,22 @@ class _Match:
     fallback: bool
 
 
+def _translation_shape(icp: RegistrationResult, min_ratio: float) -> FloatArray | None:
+    """The ICP's translational information (rotation marginalised), in the frame of the aligned
+    scan and scaled to a largest eigenvalue of 1 (smaller ones floored at ``min_ratio``)."""
+    hess = icp.hessian
+    if not icp.success or hess[2, 2] <= 0 or not np.all(np.isfinite(hess)):
+        return None
+    h_tt = hess[:2, :2] - np.outer(hess[:2, 2], hess[2, :2]) / hess[2, 2]
+    evals, evecs = np.linalg.eigh(h_tt)
+    if evals[1] <= 0:
+        return None
+    evals = np.maximum(evals / evals[1], min_ratio)
+    rot = se2.rotation(float(icp.transform[2]))  # H is over the target-frame translation
+    local = rot.T @ evecs  # eigenvectors in the scan's own frame
+    return np.asarray(local @ np.diag(evals) @ local.T)
+
+
 def _crop(points: FloatArray, centre: FloatArray, radius: float) -> FloatArray:
     return points[np.sum((points - centre[:2]) ** 2, axis=1) <= radius * radius]
 
@@ -81,18 +97,21 @@ class Slam2D:
         self._last_odom: FloatArray | None = None
         self._prev_points: TargetCloud | None = None
         self._local: TargetCloud | None = None
-        self._local_grid: LikelihoodGrid | None = None
         self._map_cache: tuple[int, FloatArray] | None = None
         self._version = 0
         self._since_loop_attempt = 0
+        self._last_shape: FloatArray | None = None
+        self._speeds: list[float] = []
         self.counters = {
             "n_scans": 0,
             "n_skipped_scans": 0,
             "n_invalid_beams": 0,
             "n_fallbacks": 0,
             "n_poor_matches": 0,
+            "n_degenerate": 0,
             "n_loop_attempts": 0,
             "n_loop_closures": 0,
+            "n_loop_rejected": 0,
         }
 
     # --- pipeline protocol -------------------------------------------------------------------
@@ -155,6 +174,8 @@ class Slam2D:
             return StepResult(np.zeros(3), stats)
         prediction = self._predict(scan)
         match = self._match(points, prediction)
+        match = self._resolve_degeneracy(points, match)
+        self._last_shape = _translation_shape(match.icp, self.config.tracking.min_information_ratio)
         pose = match.pose
         self._motion = se2.between(self._last_pose, pose)
         self._last_pose = pose
@@ -246,16 +267,72 @@ class Slam2D:
         if t.fallback == "never" and best is not None:
             return best
         self.counters["n_fallbacks"] += 1
-        centre = se2.between(frame, self._last_pose)
-        grid = self._grid_for(target, centre, frame)
-        src = _crop(points, np.zeros(3), t.correlative.max_range_m)
+        # the window spans both "no motion" and the prediction: centred half-way, grown by half the
+        # predicted motion (a log that keeps a scan per metre or per turn alternates the two)
+        half = 0.5 * se2.between(self._last_pose, prediction)
+        centre = se2.between(frame, se2.compose(self._last_pose, half))
+        opts = replace(
+            t.correlative,
+            window_xy_m=t.correlative.window_xy_m + float(np.hypot(half[0], half[1])),
+            window_theta_rad=min(np.pi, t.correlative.window_theta_rad + abs(float(half[2]))),
+        )
+        grid = self._grid_for(target, centre, frame, opts)
+        src = _crop(points, np.zeros(3), opts.max_range_m)
         if len(src) < 3:
             src = points
-        coarse = correlative_match(src, grid, centre, t.correlative)
+        coarse = correlative_match(src, grid, centre, opts)
         alt = self._refine(points, target, coarse.transform, frame, fallback=True)
         if best is None or alt.inlier_ratio > best.inlier_ratio + t.fallback_margin:
             return alt
         return best
+
+    def _resolve_degeneracy(self, points: FloatArray, match: _Match) -> _Match:
+        """Motion prior along a direction the scan cannot observe (``motion_prior="drive_or_turn"``).
+
+        In a straight corridor every shift along the axis fits the map equally well, so the match
+        says nothing about it. A wheeled robot between two kept scans either drove (small turn) or
+        turned (large turn): the along-axis translation is then taken from the prior — the
+        robot's recent speed (median step length of well-constrained, straight steps) along its
+        heading when it drove, zero when it turned — and ICP refines only the observable part.
+        """
+        t = self.config.tracking
+        rel = se2.between(self._last_pose, match.pose)
+        shape = _translation_shape(match.icp, 1e-12)
+        weak = None
+        if shape is not None:
+            evals, evecs = np.linalg.eigh(shape)
+            if evals[0] < t.degenerate_ratio:
+                weak = evecs[:, 0]  # in the scan's frame
+        straight = abs(rel[2]) < t.turn_threshold_rad
+        if weak is None:
+            if straight and match.icp.success:
+                self._speeds.append(float(np.hypot(rel[0], rel[1])))
+                del self._speeds[: -t.speed_window]
+            return match
+        self.counters["n_degenerate"] += 1
+        if t.motion_prior != "drive_or_turn":
+            return match
+        speed = float(np.median(self._speeds)) if (straight and self._speeds) else 0.0
+        # prior translation in the previous pose's frame: forward along the new heading
+        heading = rel[2]
+        prior_t = speed * np.array([np.cos(heading), np.sin(heading)])
+        weak_prev = se2.rotation(heading) @ weak  # weak axis in the previous pose's frame
+        t_new = rel[:2] + weak_prev * float(weak_prev @ (prior_t - rel[:2]))
+        guess_world = se2.compose(self._last_pose, np.array([t_new[0], t_new[1], rel[2]]))
+        if t.mode == "scan2scan":
+            assert self._prev_points is not None
+            target, frame = self._prev_points, self._last_pose
+        else:
+            assert self._local is not None
+            target, frame = self._local, np.zeros(3)
+        icp_opts = replace(t.icp, degeneracy_ratio=t.degenerate_ratio)
+        icp = register(points, target, se2.between(frame, guess_world), variant=t.variant,
+                       options=icp_opts)
+        dist, _ = target.nearest(se2.transform_points(icp.transform, points))
+        ratio = float(np.mean(dist <= t.inlier_distance_m))
+        if ratio < t.min_inlier_ratio:
+            return match
+        return _Match(se2.compose(frame, icp.transform), icp, ratio, match.fallback)
 
     def _hypotheses(self, prediction: FloatArray, frame: FloatArray) -> list[FloatArray]:
         last = self._last_pose
@@ -286,20 +363,15 @@ class Slam2D:
         return _Match(se2.compose(frame, icp.transform), icp, ratio, fallback)
 
     def _grid_for(
-        self, target: TargetCloud, initial: FloatArray, frame: FloatArray
+        self, target: TargetCloud, centre: FloatArray, frame: FloatArray, opts: CorrelativeOptions
     ) -> LikelihoodGrid:
-        t = self.config.tracking
-        if t.mode == "scan2map" and self._local_grid is not None:
-            return self._local_grid
-        reach = t.correlative.max_range_m
-        pts = _crop(target.points, initial, reach + t.correlative.window_xy_m)
+        # the grid spans the target cropped to the scan's reach around the window, plus the window:
+        # source points that fall outside it have no target point within reach and score zero
+        reach = opts.max_range_m + opts.window_xy_m
+        pts = _crop(target.points, centre, reach)
         if len(pts) < 3:
             pts = target.points
-        extent = np.array([initial[:2] - reach, initial[:2] + reach])
-        grid = LikelihoodGrid(pts, t.correlative, t.correlative.window_xy_m, extent)
-        if t.mode == "scan2map":
-            self._local_grid = grid
-        return grid
+        return LikelihoodGrid(pts, opts, opts.window_xy_m)
 
     def _is_keyframe(self, pose: FloatArray) -> bool:
         t = self.config.tracking
@@ -313,7 +385,7 @@ class Slam2D:
         loop was closed."""
         odometry = None if not self.keyframes else se2.between(self.graph.poses[-1], pose)
         self.keyframes.append(Keyframe(points, scan.index, scan.timestamp))
-        kf = self.graph.add_node(pose, odometry)
+        kf = self.graph.add_node(pose, odometry, self._last_shape if odometry is not None else None)
         self._track.append((scan.timestamp, kf, np.zeros(3)))
         closed = self._try_loop_closure(kf) if self.config.loop_closure.enabled else False
         self.graph.optimize(extra_iterations=3 if closed else 0)
@@ -335,7 +407,6 @@ class Slam2D:
         ]
         pts = voxel_downsample(np.vstack(parts), t.local_map_voxel_m)
         self._local = TargetCloud(pts, t.icp.normal_neighbours)
-        self._local_grid = None
 
     def _try_loop_closure(self, kf: int) -> bool:
         lc = self.config.loop_closure
@@ -381,9 +452,8 @@ class Slam2D:
         src = _crop(points, np.zeros(3), opts.max_range_m)
         if len(submap) < 10 or len(src) < 10:
             return None
-        extent = np.array([initial[:2] - opts.max_range_m, initial[:2] + opts.max_range_m])
-        grid = LikelihoodGrid(submap, opts, opts.window_xy_m, extent)
-        coarse = correlative_match(src, grid, initial, opts)
+        grid = LikelihoodGrid(submap, opts, opts.window_xy_m)
+        coarse = correlative_match(src, grid, initial, opts, min_score=lc.min_correlative_score)
         if coarse.score < lc.min_correlative_score:
             return None
         target = TargetCloud(submap, t.icp.normal_neighbours)
@@ -393,4 +463,22 @@ class Slam2D:
         dist, _ = target.nearest(se2.transform_points(icp.transform, points))
         if float(np.mean(dist <= t.inlier_distance_m)) < lc.min_inlier_ratio:
             return None
+        # plausibility gate: the correction a loop implies must fit the drift that the path
+        # between the two keyframes can have accumulated; in a Manhattan building a scan also
+        # fits a corridor turned by 90°, and such a closure would fold the map
+        correction = se2.between(initial, icp.transform)
+        travel = self._travel(cand, kf)
+        if abs(correction[2]) > lc.max_correction_rad + lc.correction_rad_per_m * travel:
+            self.counters["n_loop_rejected"] += 1
+            return None
+        if np.hypot(correction[0], correction[1]) > (
+            lc.max_correction_m + lc.correction_m_per_m * travel
+        ):
+            self.counters["n_loop_rejected"] += 1
+            return None
         return icp.transform
+
+    def _travel(self, i: int, j: int) -> float:
+        """Path length (m) between keyframes i < j along the current pose estimates."""
+        poses = self.graph.poses[i : j + 1]
+        return float(np.hypot(*np.diff(poses[:, :2], axis=0).T).sum())

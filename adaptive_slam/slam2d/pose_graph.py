@@ -25,7 +25,7 @@ class PoseGraphConfig:
     odom_sigma_theta_rad: float = 0.01
     loop_sigma_xy_m: float = 0.05
     loop_sigma_theta_rad: float = 0.01
-    loop_cauchy_k: float = 1.0
+    loop_cauchy_k: float = 3.0
     relinearize_skip: int = 1
 
 
@@ -55,15 +55,27 @@ class PoseGraph2D:
             ),
         )
         self.n_loops = 0
+        self.loops: list[tuple[int, int, FloatArray]] = []
         self._loop_pending = False
         self._n_read = 0
 
     def __len__(self) -> int:
         return len(self._estimate)
 
-    def add_node(self, initial: FloatArray, odometry: FloatArray | None = None) -> int:
+    def add_node(
+        self,
+        initial: FloatArray,
+        odometry: FloatArray | None = None,
+        translation_shape: FloatArray | None = None,
+    ) -> int:
         """Add the next keyframe at ``initial`` [x, y, θ]; ``odometry`` is its pose in the previous
-        keyframe's frame (required except for the first node, which is anchored by a prior)."""
+        keyframe's frame (required except for the first node, which is anchored by a prior).
+
+        ``translation_shape`` (2×2, in the new node's frame, largest eigenvalue 1) shapes the
+        translational information of the odometry edge: a direction with eigenvalue e gets the
+        standard deviation ``odom_sigma_xy_m / √e``. Scan matching in a straight corridor hardly
+        constrains the along-axis motion; an edge that says so lets a later loop closure correct
+        that direction instead of fighting an overconfident edge."""
         i = len(self._estimate)
         if i > 0 and odometry is None:
             raise ValueError("odometry is required for every node after the first")
@@ -73,10 +85,15 @@ class PoseGraph2D:
             self._graph.add(gtsam.PriorFactorPose2(_key(0), gtsam.Pose2(*initial), prior))
         else:
             assert odometry is not None
+            noise = self._odom_noise
+            if translation_shape is not None:
+                c = self.config
+                info = np.zeros((3, 3))
+                info[:2, :2] = np.asarray(translation_shape) / c.odom_sigma_xy_m**2
+                info[2, 2] = 1.0 / c.odom_sigma_theta_rad**2
+                noise = gtsam.noiseModel.Gaussian.Information(info)
             self._graph.add(
-                gtsam.BetweenFactorPose2(
-                    _key(i - 1), _key(i), gtsam.Pose2(*odometry), self._odom_noise
-                )
+                gtsam.BetweenFactorPose2(_key(i - 1), _key(i), gtsam.Pose2(*odometry), noise)
             )
         self._estimate = np.vstack([self._estimate, np.asarray(initial, dtype=float)[None]])
         return i
@@ -87,6 +104,7 @@ class PoseGraph2D:
             gtsam.BetweenFactorPose2(_key(i), _key(j), gtsam.Pose2(*relative), self._loop_noise)
         )
         self.n_loops += 1
+        self.loops.append((i, j, np.asarray(relative, dtype=float).copy()))
         self._loop_pending = True
 
     def optimize(self, extra_iterations: int = 0) -> FloatArray:
