@@ -29,6 +29,7 @@ slam:
       min_correspondences: 3
       max_step_m: 0.2
       max_step_rad: 0.1
+      degeneracy_ratio: null
     correlative:
       window_xy_m: 1.6
       window_theta_rad: 1.0471975511965976
@@ -38,12 +39,12 @@ slam:
       sigma_m: 0.08
       max_points: 150
       max_range_m: 20.0
-      prior_sigma_xy_m: 3.0
-      prior_sigma_theta_rad: 1.5
+      prior_sigma_xy_m: null
+      prior_sigma_theta_rad: null
     fallback: auto
-    fallback_margin: 0.1
+    fallback_margin: 0.0
     inlier_distance_m: 0.1
-    min_inlier_ratio: 0.6
+    min_inlier_ratio: 0.9
     use_odometry: false
     local_map_keyframes: 15
     local_map_voxel_m: 0.05
@@ -66,9 +67,13 @@ slam:
     submap_half_width: 5
     window_xy_m: 1.5
     window_theta_rad: 0.5
-    min_inlier_ratio: 0.65
+    min_inlier_ratio: 0.85
     min_correlative_score: 0.5
     attempt_every: 3
+    max_correction_m: 0.3
+    correction_m_per_m: 0.05
+    max_correction_rad: 0.1
+    correction_rad_per_m: 0.005
   pose_graph:
     odom_sigma_xy_m: 0.05
     odom_sigma_theta_rad: 0.01

@@ -209,10 +209,10 @@ def test_pose_graph_square_loop_closes() -> None:
 
 
 def test_pose_graph_cauchy_kernel_downweights_a_wrong_loop() -> None:
-    # measured: a wrong loop edge (3 m, 3 m, 1.5 rad) moves the poses by 7 mm with the default
-    # kernel width (1 sigma), by 2.8 m with an almost quadratic one (k = 1000)
+    # measured: a wrong loop edge (3 m, 3 m, 1.5 rad) moves the poses by 7 mm with a narrow
+    # kernel (k = 1 sigma), by 2.8 m with an almost quadratic one (k = 1000)
     wrong = se2.pose(3.0, 3.0, 1.5)
-    base = PoseGraphConfig(odom_sigma_theta_rad=0.05)
+    base = PoseGraphConfig(odom_sigma_theta_rad=0.05, loop_cauchy_k=1.0)
     reference = square_graph(base, None)
     robust = square_graph(base, wrong)
     quadratic = square_graph(replace(base, loop_cauchy_k=1000.0), wrong)
