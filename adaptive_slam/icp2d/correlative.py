@@ -210,7 +210,8 @@ def correlative_match(
         b, j = np.unravel_index(int(np.argmax(vals)), vals.shape)
         if vals[b, j] > best_score:
             best_score = float(vals[b, j])
-            best = (int(ri[b]), int(offs[ti[b], 0] + block[j, 0]), int(offs[ti[b], 1] + block[j, 1]))
+            dx = int(offs[ti[b], 0] + block[j, 0])
+            best = (int(ri[b]), dx, int(offs[ti[b], 1] + block[j, 1]))
     if best_score < 0:
         return CorrelativeResult(x0.copy(), 0.0, n_eval, 1e3 * (time.perf_counter() - start))
     ri, dx, dy = best

@@ -21,7 +21,11 @@ from numpy.typing import NDArray
 from adaptive_slam.datasets.scan import LaserScan
 from adaptive_slam.geometry import se2
 from adaptive_slam.geometry.trajectory import Trajectory2D
-from adaptive_slam.icp2d.correlative import LikelihoodGrid, correlative_match
+from adaptive_slam.icp2d.correlative import (
+    CorrelativeOptions,
+    LikelihoodGrid,
+    correlative_match,
+)
 from adaptive_slam.icp2d.matchers import RegistrationResult, register
 from adaptive_slam.icp2d.target import TargetCloud
 from adaptive_slam.pipeline import ParamSpec, StepResult, clamp_params
@@ -107,6 +111,7 @@ class Slam2D:
             "n_skipped_scans": 0,
             "n_invalid_beams": 0,
             "n_fallbacks": 0,
+            "n_fallbacks_used": 0,
             "n_poor_matches": 0,
             "n_degenerate": 0,
             "n_loop_attempts": 0,
@@ -249,7 +254,6 @@ class Slam2D:
         else:
             assert self._local is not None
             target, frame = self._local, np.zeros(3)
-        initial = se2.between(frame, prediction)
         best: _Match | None = None
         if t.fallback != "always":
             # local hypotheses, in order: the prediction, its translation alone, its rotation
@@ -283,11 +287,12 @@ class Slam2D:
         coarse = correlative_match(src, grid, centre, opts)
         alt = self._refine(points, target, coarse.transform, frame, fallback=True)
         if best is None or alt.inlier_ratio > best.inlier_ratio + t.fallback_margin:
+            self.counters["n_fallbacks_used"] += 1
             return alt
         return best
 
     def _resolve_degeneracy(self, points: FloatArray, match: _Match) -> _Match:
-        """Motion prior along a direction the scan cannot observe (``motion_prior="drive_or_turn"``).
+        """Motion prior along a direction the scan cannot observe (``drive_or_turn``).
 
         In a straight corridor every shift along the axis fits the map equally well, so the match
         says nothing about it. A wheeled robot between two kept scans either drove (small turn) or
@@ -326,8 +331,9 @@ class Slam2D:
             assert self._local is not None
             target, frame = self._local, np.zeros(3)
         icp_opts = replace(t.icp, degeneracy_ratio=t.degenerate_ratio)
-        icp = register(points, target, se2.between(frame, guess_world), variant=t.variant,
-                       options=icp_opts)
+        icp = register(
+            points, target, se2.between(frame, guess_world), variant=t.variant, options=icp_opts
+        )
         dist, _ = target.nearest(se2.transform_points(icp.transform, points))
         ratio = float(np.mean(dist <= t.inlier_distance_m))
         if ratio < t.min_inlier_ratio:

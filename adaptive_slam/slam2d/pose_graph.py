@@ -85,7 +85,7 @@ class PoseGraph2D:
             self._graph.add(gtsam.PriorFactorPose2(_key(0), gtsam.Pose2(*initial), prior))
         else:
             assert odometry is not None
-            noise = self._odom_noise
+            noise: gtsam.noiseModel.Base = self._odom_noise
             if translation_shape is not None:
                 c = self.config
                 info = np.zeros((3, 3))
