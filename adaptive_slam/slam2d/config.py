@@ -59,6 +59,7 @@ class TrackingConfig:
     )
     fallback: Literal["auto", "never", "always"] = "auto"
     fallback_margin: float = 0.0
+    local_hypotheses: Literal["prediction", "all"] = "all"
     inlier_distance_m: float = 0.1
     min_inlier_ratio: float = 0.9
     use_odometry: bool = False

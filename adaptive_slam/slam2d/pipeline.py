@@ -346,7 +346,7 @@ class Slam2D:
         guesses = [prediction]
         if self.config.tracking.use_odometry:
             guesses.append(last)
-        else:
+        elif self.config.tracking.local_hypotheses == "all":
             guesses += [
                 se2.compose(last, np.array([m[0], m[1], 0.0])),
                 se2.compose(last, np.array([0.0, 0.0, m[2]])),
