@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from adaptive_slam.errors import RegistrationError
 from adaptive_slam.geometry.se2 import compose, pose, transform_points, wrap_angle
-from adaptive_slam.icp2d.target import TargetCloud, as_target
+from adaptive_slam.icp2d.target import TargetCloud, as_target, single_thread
 
 FloatArray = NDArray[np.float64]
 Variant = Literal["svd", "gn_p2p", "gn_p2pl"]
@@ -137,11 +137,12 @@ def _gn_p2p_system(
     b = q[:, 0] * c - q[:, 1] * s  # ∂(R q)_y / ∂θ
     rx = c * q[:, 0] - s * q[:, 1] + x[0] - p[:, 0]
     ry = s * q[:, 0] + c * q[:, 1] + x[1] - p[:, 1]
-    wv = np.ones(len(q)) if w is None else w
-    sw, swa, swb = wv.sum(), wv @ a, wv @ b
-    hess = np.array([[sw, 0.0, swa], [0.0, sw, swb], [swa, swb, wv @ (a * a + b * b)]])
-    grad = np.array([wv @ rx, wv @ ry, wv @ (a * rx + b * ry)])
-    return hess, grad
+    # all weighted sums in one product: columns 1, a, b, a²+b², rx, ry, a·rx + b·ry
+    cols = np.stack([np.ones_like(a), a, b, a * a + b * b, rx, ry, a * rx + b * ry])
+    sums = cols.sum(axis=1) if w is None else cols @ w
+    sw, swa, swb, sab, srx, sry, sg = sums
+    hess = np.array([[sw, 0.0, swa], [0.0, sw, swb], [swa, swb, sab]])
+    return hess, np.array([srx, sry, sg])
 
 
 def _gn_p2pl_system(
@@ -203,8 +204,9 @@ def register(
     x0 = np.zeros(3) if initial is None else np.asarray(initial, dtype=float).reshape(3).copy()
     src = _prepare_source(source)
     tgt = as_target(target, normal_neighbours=opts.normal_neighbours)
-    normals = tgt.normals if variant == "gn_p2pl" else None
-    return _iterate(src, tgt, normals, x0, variant, opts, start)
+    with single_thread():
+        normals = tgt.normals if variant == "gn_p2pl" else None
+        return _iterate(src, tgt, normals, x0, variant, opts, start)
 
 
 def _iterate(
@@ -295,7 +297,10 @@ def _step_svd(
     x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray | None, opts: IcpOptions
 ) -> tuple[FloatArray, FloatArray] | None:
     moved = transform_points(x, q)
-    w = _robust_weights(np.linalg.norm(moved - p, axis=1), opts.robust_kernel, opts.kernel_scale_m)
+    w = None
+    if opts.robust_kernel != "none":
+        res = np.linalg.norm(moved - p, axis=1)
+        w = _robust_weights(res, opts.robust_kernel, opts.kernel_scale_m)
     delta, hess = _svd_step(moved, p, w)
     return compose(delta, x), hess
 

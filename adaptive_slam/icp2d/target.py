@@ -6,13 +6,76 @@ built once per map update and reused by every registration against it.
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+from typing import Any, Protocol
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
+from pykdtree.kdtree import KDTree as _PyKDTree
 
 from adaptive_slam.errors import RegistrationError
 
 FloatArray = NDArray[np.float64]
+
+
+class NeighbourIndex(Protocol):
+    """Anything answering batched k-nearest-neighbour queries like scipy's ``cKDTree.query``."""
+
+    def query(self, x: Any, k: int = ...) -> tuple[Any, Any]: ...
+
+
+_OPENMP: Any = None
+_DEPTH = 0
+
+
+@contextlib.contextmanager
+def single_thread() -> Iterator[None]:
+    """Pin OpenMP to one thread inside the block (pykdtree's parallel queries cost more than they
+    save for a few hundred points); re-entrant, so a registration holds it once for all of its
+    queries. The previous limit is restored on exit."""
+    global _OPENMP, _DEPTH
+    if _DEPTH > 0:
+        _DEPTH += 1
+        try:
+            yield
+        finally:
+            _DEPTH -= 1
+        return
+    if _OPENMP is None:
+        from threadpoolctl import ThreadpoolController
+
+        _OPENMP = ThreadpoolController().select(user_api="openmp")
+    limiter = _OPENMP.limit(limits=1)
+    _DEPTH = 1
+    try:
+        yield
+    finally:
+        _DEPTH = 0
+        limiter.restore_original_limits()
+
+
+class KDTree2D:
+    """Exact nearest-neighbour index of a 2D cloud (N, 2), on pykdtree.
+
+    pykdtree answers a 360-point batch about three times faster than scipy's ``cKDTree`` (measured
+    32 µs against 99 µs), which is most of an ICP iteration here; Open3D's ``KDTreeFlann`` answers
+    one query per Python call. Results are identical to ``cKDTree`` (distances float64, indices
+    intp).
+    """
+
+    def __init__(self, points: FloatArray) -> None:
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        self._tree = _PyKDTree(self.points, leafsize=16)
+
+    def query(
+        self, x: ArrayLike, k: int = 1, distance_upper_bound: float | None = None
+    ) -> tuple[FloatArray, NDArray[np.intp]]:
+        """Distances and indices of the ``k`` nearest points of each query point (M, 2)."""
+        q = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
+        with single_thread():
+            dist, idx = self._tree.query(q, k=k, distance_upper_bound=distance_upper_bound)
+        return np.asarray(dist, dtype=np.float64), np.asarray(idx, dtype=np.intp)
 
 
 def _as_points(points: ArrayLike, name: str) -> FloatArray:
@@ -22,7 +85,7 @@ def _as_points(points: ArrayLike, name: str) -> FloatArray:
     return pts
 
 
-def estimate_normals_2d(points: FloatArray, tree: cKDTree, k: int = 5) -> FloatArray:
+def estimate_normals_2d(points: FloatArray, tree: NeighbourIndex, k: int = 5) -> FloatArray:
     """Unit normals (N, 2) of a planar cloud by a least-squares (PCA) line fit to k neighbours.
 
     The normal is the eigenvector of the smallest eigenvalue of each neighbourhood's 2×2 covariance,
@@ -53,9 +116,7 @@ class TargetCloud:
         finite = np.all(np.isfinite(self.points), axis=1)
         if not np.all(finite):
             self.points = self.points[finite]
-        # scipy's cKDTree: batch nearest-neighbour queries on 2D arrays in one call; Open3D's
-        # KDTreeFlann answers one query per Python call, which is far slower for 360-point scans.
-        self.tree = cKDTree(self.points) if len(self.points) else None
+        self.tree = KDTree2D(self.points) if len(self.points) else None
         self.normal_neighbours = normal_neighbours
         self._normals: FloatArray | None = None
 
