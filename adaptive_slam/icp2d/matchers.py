@@ -305,12 +305,17 @@ def _step_svd(
     return compose(delta, x), hess
 
 
-def _solve(hess: FloatArray, grad: FloatArray) -> FloatArray | None:
+def _solve(hess: FloatArray, grad: FloatArray, opts: IcpOptions) -> FloatArray | None:
     # a cheap singularity test (np.linalg.cond costs an SVD per iteration): det(H) relative to the
     # cube of its scale
     scale = float(np.trace(hess))
-    if not np.isfinite(scale) or scale <= 0 or abs(np.linalg.det(hess)) < 1e-12 * scale**3:
+    if not np.isfinite(scale) or scale <= 0:
         return None
+    if abs(np.linalg.det(hess)) < 1e-12 * scale**3:
+        if opts.degeneracy_ratio is None:
+            return None
+        # degeneracy-aware: the minimum-norm step moves nothing along the null directions
+        return np.asarray(-np.linalg.pinv(hess, rcond=1e-9) @ grad)
     return np.asarray(-np.linalg.solve(hess, grad))
 
 
@@ -343,7 +348,7 @@ def _step_gn_p2p(
         res = np.linalg.norm(transform_points(x, q) - p, axis=1)
         w = _robust_weights(res, opts.robust_kernel, opts.kernel_scale_m)
     hess, grad = _gn_p2p_system(x, q, p, w)
-    delta = _solve(hess, grad)
+    delta = _solve(hess, grad, opts)
     if delta is None:
         return None
     if opts.degeneracy_ratio is not None:
@@ -363,7 +368,7 @@ def _step_gn_p2pl(
             _point_to_line_norm(x, q, p, n), opts.robust_kernel, opts.kernel_scale_m
         )
     hess, grad = _gn_p2pl_system(x, q, p, n, w)
-    delta = _solve(hess, grad)
+    delta = _solve(hess, grad, opts)
     if delta is None:
         return None
     if opts.degeneracy_ratio is not None:
