@@ -43,6 +43,7 @@ slam:
       prior_sigma_theta_rad: null
     fallback: auto
     fallback_margin: 0.0
+    local_hypotheses: all
     inlier_distance_m: 0.1
     min_inlier_ratio: 0.9
     use_odometry: false
@@ -74,6 +75,8 @@ slam:
     correction_m_per_m: 0.05
     max_correction_rad: 0.1
     correction_rad_per_m: 0.005
+    max_residual_m: 0.3
+    max_residual_rad: 0.05
   pose_graph:
     odom_sigma_xy_m: 0.05
     odom_sigma_theta_rad: 0.01

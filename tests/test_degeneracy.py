@@ -94,3 +94,22 @@ def test_kdtree2d_matches_scipy_and_restores_thread_limits() -> None:
     after = [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "openmp"]
     assert all(n == 1 for n in inside)
     assert after == before
+
+
+def test_a_loop_the_graph_cannot_accommodate_is_pruned() -> None:
+    cfg = PoseGraphConfig(loop_cauchy_k=1.0)
+    g = PoseGraph2D(cfg)
+    g.add_node(np.zeros(3))
+    for i in range(1, 5):
+        g.add_node(np.array([float(i), 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+    g.optimize()
+    without = g.poses.copy()
+    g.add_loop(0, 4, np.array([4.0, 3.0, 1.0]))  # contradicts every odometry edge
+    g.optimize(extra_iterations=3)
+    assert g.prune_last_loop(0.3, 0.05)
+    assert g.n_loops == 0 and g.n_pruned == 1
+    np.testing.assert_allclose(g.poses, without, atol=1e-6)
+    g.add_loop(0, 4, np.array([4.0, 0.01, 0.0]))  # a consistent one stays
+    g.optimize(extra_iterations=3)
+    assert not g.prune_last_loop(0.3, 0.05)
+    assert g.n_loops == 1

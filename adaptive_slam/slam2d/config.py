@@ -83,8 +83,9 @@ class LoopClosureConfig:
     accepted when the inlier ratio reaches ``min_inlier_ratio`` and the correction it implies
     (measured relative pose against the current estimate) stays within ``max_correction_m +
     correction_m_per_m·d`` and ``max_correction_rad + correction_rad_per_m·d`` for a path of d
-    metres between the two keyframes. At most one closure is attempted every ``attempt_every``
-    keyframes."""
+    metres between the two keyframes. After optimisation, a closure whose edge the graph still
+    violates by more than ``max_residual_m`` / ``max_residual_rad`` is removed again. At most one
+    closure is attempted every ``attempt_every`` keyframes."""
 
     enabled: bool = True
     search_radius_m: float = 5.0
@@ -100,6 +101,8 @@ class LoopClosureConfig:
     correction_m_per_m: float = 0.05
     max_correction_rad: float = 0.1
     correction_rad_per_m: float = 0.005
+    max_residual_m: float = 0.3
+    max_residual_rad: float = 0.05
 
 
 @dataclass(frozen=True)

@@ -117,6 +117,7 @@ class Slam2D:
             "n_loop_attempts": 0,
             "n_loop_closures": 0,
             "n_loop_rejected": 0,
+            "n_loop_pruned": 0,
         }
 
     # --- pipeline protocol -------------------------------------------------------------------
@@ -393,8 +394,12 @@ class Slam2D:
         self.keyframes.append(Keyframe(points, scan.index, scan.timestamp))
         kf = self.graph.add_node(pose, odometry, self._last_shape if odometry is not None else None)
         self._track.append((scan.timestamp, kf, np.zeros(3)))
-        closed = self._try_loop_closure(kf) if self.config.loop_closure.enabled else False
+        lc = self.config.loop_closure
+        closed = self._try_loop_closure(kf) if lc.enabled else False
         self.graph.optimize(extra_iterations=3 if closed else 0)
+        if closed and self.graph.prune_last_loop(lc.max_residual_m, lc.max_residual_rad):
+            self.counters["n_loop_pruned"] += 1
+            closed = False
         self._version += 1
         self._last_pose = self.graph.poses[kf].copy()
         if closed:

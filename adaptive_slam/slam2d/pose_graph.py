@@ -56,6 +56,9 @@ class PoseGraph2D:
         )
         self.n_loops = 0
         self.loops: list[tuple[int, int, FloatArray]] = []
+        self._pending_loops: list[int] = []  # positions of loop factors in the pending graph
+        self._loop_factor_index: dict[int, int] = {}  # loop number -> iSAM2 factor index
+        self.n_pruned = 0
         self._loop_pending = False
         self._n_read = 0
 
@@ -100,6 +103,7 @@ class PoseGraph2D:
 
     def add_loop(self, i: int, j: int, relative: FloatArray) -> None:
         """Constrain node j's pose in node i's frame to ``relative`` [x, y, θ]."""
+        self._pending_loops.append(self._graph.size())
         self._graph.add(
             gtsam.BetweenFactorPose2(_key(i), _key(j), gtsam.Pose2(*relative), self._loop_noise)
         )
@@ -112,7 +116,12 @@ class PoseGraph2D:
 
         Without a new loop edge, earlier nodes of an odometry chain do not move, so only the new
         nodes are read back; after a loop edge every node is."""
-        self._isam.update(self._graph, self._values)
+        result = self._isam.update(self._graph, self._values)
+        indices = list(result.getNewFactorsIndices())
+        first_loop = len(self.loops) - len(self._pending_loops)
+        for k, position in enumerate(self._pending_loops):
+            self._loop_factor_index[first_loop + k] = int(indices[position])
+        self._pending_loops = []
         for _ in range(extra_iterations):
             self._isam.update()
         self._graph = gtsam.NonlinearFactorGraph()
@@ -125,6 +134,30 @@ class PoseGraph2D:
             self._estimate[i] = (p.x(), p.y(), p.theta())
         self._loop_pending, self._n_read = False, n
         return self._estimate
+
+    def prune_last_loop(self, max_error_m: float, max_error_rad: float) -> bool:
+        """Remove the most recent loop edge if, after optimisation, the poses still disagree with
+        it by more than the bounds (a closure the rest of the graph cannot accommodate is
+        wrong); returns whether it was removed."""
+        if not self.loops or (len(self.loops) - 1) not in self._loop_factor_index:
+            return False
+        i, j, measured = self.loops[-1]
+        p = self._estimate
+        c, s_ = np.cos(p[i, 2]), np.sin(p[i, 2])
+        d = p[j, :2] - p[i, :2]
+        rel = np.array([c * d[0] + s_ * d[1], -s_ * d[0] + c * d[1], p[j, 2] - p[i, 2]])
+        err_t = float(np.hypot(*(rel[:2] - measured[:2])))
+        err_r = abs(float((rel[2] - measured[2] + np.pi) % (2 * np.pi) - np.pi))
+        if err_t <= max_error_m and err_r <= max_error_rad:
+            return False
+        index = self._loop_factor_index.pop(len(self.loops) - 1)
+        self._isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), [index])
+        self.loops.pop()
+        self.n_loops -= 1
+        self.n_pruned += 1
+        self._loop_pending = True
+        self.optimize(extra_iterations=2)
+        return True
 
     @property
     def poses(self) -> FloatArray:
