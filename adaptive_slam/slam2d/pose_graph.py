@@ -116,8 +116,8 @@ class PoseGraph2D:
 
         Without a new loop edge, earlier nodes of an odometry chain do not move, so only the new
         nodes are read back; after a loop edge every node is."""
-        result = self._isam.update(self._graph, self._values)
-        indices = list(result.getNewFactorsIndices())
+        update = self._isam.update(self._graph, self._values)
+        indices = list(update.getNewFactorsIndices())
         first_loop = len(self.loops) - len(self._pending_loops)
         for k, position in enumerate(self._pending_loops):
             self._loop_factor_index[first_loop + k] = int(indices[position])
@@ -126,11 +126,11 @@ class PoseGraph2D:
             self._isam.update()
         self._graph = gtsam.NonlinearFactorGraph()
         self._values = gtsam.Values()
-        result = self._isam.calculateEstimate()
+        estimate = self._isam.calculateEstimate()
         n = len(self._estimate)
         first = 0 if self._loop_pending else self._n_read
         for i in range(first, n):
-            p = result.atPose2(_key(i))
+            p = estimate.atPose2(_key(i))
             self._estimate[i] = (p.x(), p.y(), p.theta())
         self._loop_pending, self._n_read = False, n
         return self._estimate
