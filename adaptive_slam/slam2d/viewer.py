@@ -24,7 +24,7 @@ FloatArray = NDArray[np.float64]
 class SlamViewer:
     """Draws SLAM state every ``every`` scans: in a window (``interactive=True``) and/or into
     ``snapshot_dir/frame_NNNNNN.png`` (headless). Map points are read from the SLAM object through
-    ``global_map()`` every ``map_every`` updates (rebuilding the filtered map is the costly
+    ``global_map()`` at most every ``map_every`` scans (rebuilding the filtered map is the costly
     part)."""
 
     def __init__(
@@ -33,7 +33,7 @@ class SlamViewer:
         interactive: bool = False,
         snapshot_dir: str | Path | None = None,
         every: int = 10,
-        map_every: int = 5,
+        map_every: int = 25,
     ) -> None:
         import matplotlib
 
@@ -56,6 +56,7 @@ class SlamViewer:
         self.fig, self.ax = plt.subplots(figsize=(7, 7))
         self._updates = 0
         self._map: FloatArray = np.zeros((0, 2))
+        self._next_map = 0
         self.n_snapshots = 0
         if interactive:
             plt.ion()
@@ -65,8 +66,9 @@ class SlamViewer:
         """Redraw if ``n_scan`` is a multiple of ``every``. ``scan_points`` in the sensor frame."""
         if n_scan % self.every:
             return
-        if self._updates % self.map_every == 0:
+        if n_scan >= self._next_map:  # rebuilding the filtered map is the costly part
             self._map = slam.global_map()
+            self._next_map = n_scan + self.map_every
         self._updates += 1
         self.draw(self._map, slam.trajectory().poses, se2.transform_points(pose, scan_points), pose)
         self.ax.set_title(
