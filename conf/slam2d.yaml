@@ -45,7 +45,7 @@ slam:
     fallback_margin: 0.0
     local_hypotheses: all
     inlier_distance_m: 0.1
-    min_inlier_ratio: 0.9
+    min_inlier_ratio: null
     use_odometry: false
     local_map_keyframes: 15
     local_map_voxel_m: 0.05

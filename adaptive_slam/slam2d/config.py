@@ -22,7 +22,8 @@ class TrackingConfig:
     ``variant``: the ICP matcher (``svd``, ``gn_p2p``, ``gn_p2pl``). ``mode``: ``scan2scan`` (the
     paper: align each scan to the previous one) or ``scan2map`` (align to a local map of the last
     ``local_map_keyframes`` keyframes, thinned to ``local_map_voxel_m``). A match is *good* when at
-    least ``min_inlier_ratio`` of the scan's points lie within ``inlier_distance_m`` of the target
+    least ``min_inlier_ratio`` (``None``: 0.9 in scan-to-map, 0.6 in scan-to-scan, where a single
+    previous scan overlaps less) of the scan's points lie within ``inlier_distance_m`` of the target
     after alignment; otherwise the correlative matcher searches a window around the prediction and
     ICP refines its result (``fallback="never"`` disables it, ``"always"`` runs it every scan).
     ``use_odometry``: predict with the log's odometry instead of constant velocity. A new keyframe
@@ -61,7 +62,7 @@ class TrackingConfig:
     fallback_margin: float = 0.0
     local_hypotheses: Literal["prediction", "all"] = "all"
     inlier_distance_m: float = 0.1
-    min_inlier_ratio: float = 0.9
+    min_inlier_ratio: float | None = None
     use_odometry: bool = False
     local_map_keyframes: int = 15
     local_map_voxel_m: float = 0.05
@@ -72,6 +73,14 @@ class TrackingConfig:
     degenerate_ratio: float = 0.05
     turn_threshold_rad: float = 0.25
     speed_window: int = 20
+
+
+    @property
+    def good_match_ratio(self) -> float:
+        """The effective good-match inlier ratio of the mode."""
+        if self.min_inlier_ratio is not None:
+            return self.min_inlier_ratio
+        return 0.9 if self.mode == "scan2map" else 0.6
 
 
 @dataclass(frozen=True)

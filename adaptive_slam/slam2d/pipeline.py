@@ -135,7 +135,7 @@ class Slam2D:
             "max_iterations": float(t.icp.max_iterations),
             "keyframe_distance_m": t.keyframe_distance_m,
             "local_map_keyframes": float(t.local_map_keyframes),
-            "min_inlier_ratio": t.min_inlier_ratio,
+            "min_inlier_ratio": t.good_match_ratio,
         }
 
     def set_params(self, **values: float) -> dict[str, float]:
@@ -266,7 +266,7 @@ class Slam2D:
                 m = self._refine(points, target, guess, frame, fallback=False)
                 if best is None or m.inlier_ratio > best.inlier_ratio:
                     best = m
-                if best.inlier_ratio >= t.min_inlier_ratio and best.icp.success:
+                if best.inlier_ratio >= t.good_match_ratio and best.icp.success:
                     return best
             self.counters["n_poor_matches"] += 1
         if t.fallback == "never" and best is not None:
@@ -337,7 +337,7 @@ class Slam2D:
         )
         dist, _ = target.nearest(se2.transform_points(icp.transform, points))
         ratio = float(np.mean(dist <= t.inlier_distance_m))
-        if ratio < t.min_inlier_ratio:
+        if ratio < t.good_match_ratio:
             return match
         return _Match(se2.compose(frame, icp.transform), icp, ratio, match.fallback)
 
