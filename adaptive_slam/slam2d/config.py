@@ -74,7 +74,6 @@ class TrackingConfig:
     turn_threshold_rad: float = 0.25
     speed_window: int = 20
 
-
     @property
     def good_match_ratio(self) -> float:
         """The effective good-match inlier ratio of the mode."""
