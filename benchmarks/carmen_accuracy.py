@@ -30,6 +30,9 @@ def main() -> int:
     parser.add_argument("--out", default="outputs/bench_carmen")
     parser.add_argument("--modes", default="scan2scan,scan2map,scan2map_lc")
     parser.add_argument("--logs", default="", help="comma-separated log stems (default: all)")
+    parser.add_argument(
+        "--table-only", action="store_true", help="print the table of the runs already in --out"
+    )
     args = parser.parse_args()
     folder = data_path("carmen")
     if folder is None:
@@ -44,6 +47,11 @@ def main() -> int:
         name = log.name.split("-corrected")[0]
         for mode in args.modes.split(","):
             out = Path(args.out) / name / mode
+            if args.table_only:
+                if (out / "metrics.json").exists():
+                    m = json.loads((out / "metrics.json").read_text())
+                    rows.append({**m, "log": name, "mode": mode})
+                continue
             argv = [
                 "slam2d",
                 "--log",
