@@ -61,7 +61,7 @@ slam:
     outlier_radius_m: 0.25
     outlier_min_neighbours: 1
   loop_closure:
-    enabled: true
+    enabled: null
     search_radius_m: 5.0
     min_separation_keyframes: 30
     max_candidates: 2

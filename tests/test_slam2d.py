@@ -468,3 +468,13 @@ def test_config_dataclass_defaults_are_frozen() -> None:
     assert isinstance(config.loop_closure, LoopClosureConfig)
     with pytest.raises(AttributeError):
         config.tracking.mode = "scan2scan"  # type: ignore[misc]
+
+
+def test_loop_closure_defaults_follow_the_mode() -> None:
+    from adaptive_slam.slam2d.config import Slam2DConfig, TrackingConfig
+
+    assert Slam2DConfig().loop_closure_enabled  # scan2map by default
+    s2s = Slam2DConfig(tracking=TrackingConfig(mode="scan2scan"))
+    assert not s2s.loop_closure_enabled
+    forced = replace(s2s, loop_closure=replace(s2s.loop_closure, enabled=True))
+    assert forced.loop_closure_enabled

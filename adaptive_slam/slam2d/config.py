@@ -84,9 +84,10 @@ class TrackingConfig:
 
 @dataclass(frozen=True)
 class LoopClosureConfig:
-    """Loop closure: candidates are keyframes at least ``min_separation_keyframes`` older than the
-    current one and within ``search_radius_m`` of its estimated pose; the nearest ``max_candidates``
-    are verified by correlative search (window ``window_xy_m`` / ``window_theta_rad``) and ICP
+    """Loop closure (``enabled``: ``None`` = on in scan-to-map mode, off in the paper's
+    scan-to-scan mode; true/false forces it): candidates are keyframes at least
+    ``min_separation_keyframes`` older than the current one and within ``search_radius_m`` of its
+    estimated pose; the nearest ``max_candidates`` are verified by correlative search (window ``window_xy_m`` / ``window_theta_rad``) and ICP
     against a submap of the candidate and its ``submap_half_width`` neighbours on each side, and
     accepted when the inlier ratio reaches ``min_inlier_ratio`` and the correction it implies
     (measured relative pose against the current estimate) stays within ``max_correction_m +
@@ -95,7 +96,7 @@ class LoopClosureConfig:
     violates by more than ``max_residual_m`` / ``max_residual_rad`` is removed again. At most one
     closure is attempted every ``attempt_every`` keyframes."""
 
-    enabled: bool = True
+    enabled: bool | None = None
     search_radius_m: float = 5.0
     min_separation_keyframes: int = 30
     max_candidates: int = 2
@@ -122,3 +123,10 @@ class Slam2DConfig:
     map_filter: MapFilterConfig = field(default_factory=MapFilterConfig)
     loop_closure: LoopClosureConfig = field(default_factory=LoopClosureConfig)
     pose_graph: PoseGraphConfig = field(default_factory=PoseGraphConfig)
+
+    @property
+    def loop_closure_enabled(self) -> bool:
+        """Whether loop closure runs: the explicit setting, else on exactly in scan-to-map."""
+        if self.loop_closure.enabled is not None:
+            return self.loop_closure.enabled
+        return self.tracking.mode == "scan2map"

@@ -395,7 +395,7 @@ class Slam2D:
         kf = self.graph.add_node(pose, odometry, self._last_shape if odometry is not None else None)
         self._track.append((scan.timestamp, kf, np.zeros(3)))
         lc = self.config.loop_closure
-        closed = self._try_loop_closure(kf) if lc.enabled else False
+        closed = self._try_loop_closure(kf) if self.config.loop_closure_enabled else False
         self.graph.optimize(extra_iterations=3 if closed else 0)
         if closed and self.graph.prune_last_loop(lc.max_residual_m, lc.max_residual_rad):
             self.counters["n_loop_pruned"] += 1

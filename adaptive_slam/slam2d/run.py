@@ -75,7 +75,7 @@ def run_slam2d(
         "log": str(log.path),
         "mode": config.tracking.mode,
         "variant": config.tracking.variant,
-        "loop_closure": config.loop_closure.enabled,
+        "loop_closure": config.loop_closure_enabled,
         "n_scans": len(log),
         "n_skipped_scans": c["n_skipped_scans"],
         "n_invalid_beams": c["n_invalid_beams"] + 0,
