@@ -84,17 +84,17 @@ class TrackingConfig:
 
 @dataclass(frozen=True)
 class LoopClosureConfig:
-    """Loop closure (``enabled``: ``None`` = on in scan-to-map mode, off in the paper's
-    scan-to-scan mode; true/false forces it): candidates are keyframes at least
-    ``min_separation_keyframes`` older than the current one and within ``search_radius_m`` of its
-    estimated pose; the nearest ``max_candidates`` are verified by correlative search (window ``window_xy_m`` / ``window_theta_rad``) and ICP
-    against a submap of the candidate and its ``submap_half_width`` neighbours on each side, and
-    accepted when the inlier ratio reaches ``min_inlier_ratio`` and the correction it implies
-    (measured relative pose against the current estimate) stays within ``max_correction_m +
-    correction_m_per_m·d`` and ``max_correction_rad + correction_rad_per_m·d`` for a path of d
-    metres between the two keyframes. After optimisation, a closure whose edge the graph still
-    violates by more than ``max_residual_m`` / ``max_residual_rad`` is removed again. At most one
-    closure is attempted every ``attempt_every`` keyframes."""
+    """Loop closure (``enabled``: ``None`` = on in scan-to-map mode, off in the paper's scan-to-scan
+    mode; true/false forces it): candidates are keyframes at least ``min_separation_keyframes``
+    older than the current one and within ``search_radius_m`` of its estimated pose; the nearest
+    ``max_candidates`` are verified by correlative search (window ``window_xy_m`` /
+    ``window_theta_rad``) and ICP against a submap of the candidate and its ``submap_half_width``
+    neighbours on each side, and accepted when the inlier ratio reaches ``min_inlier_ratio`` and the
+    correction it implies (measured relative pose against the current estimate) stays within
+    ``max_correction_m + correction_m_per_m·d`` and ``max_correction_rad + correction_rad_per_m·d``
+    for a path of d metres between the two keyframes. After optimisation, a closure whose edge the
+    graph still violates by more than ``max_residual_m`` / ``max_residual_rad`` is removed again. At
+    most one closure is attempted every ``attempt_every`` keyframes."""
 
     enabled: bool | None = None
     search_radius_m: float = 5.0
