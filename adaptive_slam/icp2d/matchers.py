@@ -340,14 +340,11 @@ def _limit_step(delta: FloatArray, opts: IcpOptions) -> FloatArray:
     return delta * scale
 
 
-def _step_gn_p2p(
-    x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray | None, opts: IcpOptions
+def _gn_update(
+    x: FloatArray, hess: FloatArray, grad: FloatArray, opts: IcpOptions
 ) -> tuple[FloatArray, FloatArray] | None:
-    w = None
-    if opts.robust_kernel != "none":
-        res = np.linalg.norm(transform_points(x, q) - p, axis=1)
-        w = _robust_weights(res, opts.robust_kernel, opts.kernel_scale_m)
-    hess, grad = _gn_p2p_system(x, q, p, w)
+    """x + Δx with Δx = −H⁻¹g, remapped off degenerate directions and limited to the trust region
+    when those options are on; ``None`` on a singular system."""
     delta = _solve(hess, grad, opts)
     if delta is None:
         return None
@@ -356,6 +353,16 @@ def _step_gn_p2p(
     new = x + _limit_step(delta, opts)
     new[2] = float(wrap_angle(new[2]))
     return new, hess
+
+
+def _step_gn_p2p(
+    x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray | None, opts: IcpOptions
+) -> tuple[FloatArray, FloatArray] | None:
+    w = None
+    if opts.robust_kernel != "none":
+        res = np.linalg.norm(transform_points(x, q) - p, axis=1)
+        w = _robust_weights(res, opts.robust_kernel, opts.kernel_scale_m)
+    return _gn_update(x, *_gn_p2p_system(x, q, p, w), opts)
 
 
 def _step_gn_p2pl(
@@ -367,15 +374,7 @@ def _step_gn_p2pl(
         w = _robust_weights(
             _point_to_line_norm(x, q, p, n), opts.robust_kernel, opts.kernel_scale_m
         )
-    hess, grad = _gn_p2pl_system(x, q, p, n, w)
-    delta = _solve(hess, grad, opts)
-    if delta is None:
-        return None
-    if opts.degeneracy_ratio is not None:
-        delta = _remap_degenerate(delta, hess, opts.degeneracy_ratio)
-    new = x + _limit_step(delta, opts)
-    new[2] = float(wrap_angle(new[2]))
-    return new, hess
+    return _gn_update(x, *_gn_p2pl_system(x, q, p, n, w), opts)
 
 
 _STEPS: dict[str, StepFn] = {"svd": _step_svd, "gn_p2p": _step_gn_p2p, "gn_p2pl": _step_gn_p2pl}

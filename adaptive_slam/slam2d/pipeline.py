@@ -247,14 +247,18 @@ class Slam2D:
             self._last_odom = odom
         return se2.compose(self._last_pose, self._motion)
 
+    def _target_and_frame(self) -> tuple[TargetCloud, FloatArray]:
+        """What a scan is aligned to — the previous scan (scan2scan) or the local map — and the
+        pose of that target's frame in the world."""
+        if self.config.tracking.mode == "scan2scan":
+            assert self._prev_points is not None
+            return self._prev_points, self._last_pose
+        assert self._local is not None
+        return self._local, np.zeros(3)
+
     def _match(self, points: FloatArray, prediction: FloatArray) -> _Match:
         t = self.config.tracking
-        if t.mode == "scan2scan":
-            assert self._prev_points is not None
-            target, frame = self._prev_points, self._last_pose
-        else:
-            assert self._local is not None
-            target, frame = self._local, np.zeros(3)
+        target, frame = self._target_and_frame()
         best: _Match | None = None
         if t.fallback != "always":
             # local hypotheses, in order: the prediction, its translation alone, its rotation
@@ -325,12 +329,7 @@ class Slam2D:
         weak_prev = se2.rotation(heading) @ weak  # weak axis in the previous pose's frame
         t_new = rel[:2] + weak_prev * float(weak_prev @ (prior_t - rel[:2]))
         guess_world = se2.compose(self._last_pose, np.array([t_new[0], t_new[1], rel[2]]))
-        if t.mode == "scan2scan":
-            assert self._prev_points is not None
-            target, frame = self._prev_points, self._last_pose
-        else:
-            assert self._local is not None
-            target, frame = self._local, np.zeros(3)
+        target, frame = self._target_and_frame()
         icp_opts = replace(t.icp, degeneracy_ratio=t.degenerate_ratio)
         icp = register(
             points, target, se2.between(frame, guess_world), variant=t.variant, options=icp_opts
