@@ -31,7 +31,7 @@ class Slam2DRun:
     metrics: dict[str, Any]
 
 
-def _progress(total: int, enabled: bool) -> Any:
+def _progress(enabled: bool) -> Any:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
     return Progress(
@@ -57,7 +57,7 @@ def run_slam2d(
     slam = Slam2D(config)
     processed = []
     start = time.perf_counter()
-    with _progress(len(log), progress) as bar:
+    with _progress(progress) as bar:
         task = bar.add_task(f"slam2d {log.path.name}", total=len(log))
         for n, scan in enumerate(log.scans):
             result = slam.step(scan)
@@ -78,7 +78,7 @@ def run_slam2d(
         "loop_closure": config.loop_closure_enabled,
         "n_scans": len(log),
         "n_skipped_scans": c["n_skipped_scans"],
-        "n_invalid_beams": c["n_invalid_beams"] + 0,
+        "n_invalid_beams": c["n_invalid_beams"],
         "n_malformed_lines": log.n_malformed_lines,
         "n_keyframes": len(slam.keyframes),
         "n_fallbacks": c["n_fallbacks"],
