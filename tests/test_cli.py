@@ -385,3 +385,15 @@ def test_every_config_composes_and_builds(name: str) -> None:
     if name == "slam2d":
         # the primary config spells out the dataclass defaults
         assert slam == Slam2DConfig()
+
+
+def test_outputs_have_the_default_file_permissions(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    assert main(["slam2d", "--log", "sim:room", "--out", str(tmp_path), "--no-progress"]) == 0
+    umask = os.umask(0)
+    os.umask(umask)
+    for name in ("trajectory.tum", "map.png", "map.npy", "metrics.json"):
+        mode = stat.S_IMODE((tmp_path / name).stat().st_mode)
+        assert mode == 0o666 & ~umask, (name, oct(mode))
