@@ -443,10 +443,11 @@ def test_correlative_prior_picks_the_nearest_of_two_equal_solutions() -> None:
         err = np.abs(result.transform - solutions[nearest])
         assert np.all(err[:2] <= opts.resolution_m + 1e-9)
         assert err[2] <= opts.angular_step_rad + 1e-9
-    # without the prior the tie is broken by search order: from the guess at y = 1.3 the far copy
-    # (y = 0) wins (measured), so the prior is what made the nearest one win above
-    far = correlative_match(source, target, [-0.1, 1.3, -0.05], NO_PRIOR)
-    assert abs(far.transform[1]) <= opts.resolution_m + 1e-9
+    # without the prior the two copies fit equally well (a tie that search order breaks), so the
+    # prior is what made the nearest one win above
+    grid = LikelihoodGrid(target, NO_PRIOR, 3.0)
+    at = [grid.score(se2.transform_points(sol, source)) for sol in solutions]
+    assert abs(at[0] - at[1]) < 1e-6
 
 
 def test_correlative_bad_arguments() -> None:
@@ -458,3 +459,22 @@ def test_correlative_bad_arguments() -> None:
         correlative_match(np.zeros((2, 2)), _corner())
     with pytest.raises(RegistrationError, match="non-empty target"):
         correlative_match(_corner(), np.full((3, 2), np.nan))
+
+
+def test_correlative_points_beyond_the_target_score_zero() -> None:
+    # half of the source lies 6 m beyond a grid built around the target only (as the SLAM builds
+    # it): in no window pose can those points reach a target point, so they add nothing to any
+    # candidate's score (the score halves) and cannot pull the optimum away from the true pose.
+    # Before the fix they were clipped onto the grid's border band and sampled likelihood there.
+    corner = _corner()
+    source = np.vstack([corner, corner + [6.0, 6.0]])
+    true = se2.pose(0.2, -0.1, np.deg2rad(5.0))
+    opts = CorrelativeOptions(
+        window_xy_m=0.5, prior_sigma_xy_m=None, prior_sigma_theta_rad=None, max_points=1000
+    )
+    grid = LikelihoodGrid(corner, opts, opts.window_xy_m)
+    full = correlative_match(se2.transform_points(se2.inverse(true), source), grid, None, opts)
+    only = correlative_match(se2.transform_points(se2.inverse(true), corner), grid, None, opts)
+    assert np.hypot(*(full.transform - true)[:2]) <= 0.05 + 1e-9
+    assert abs(full.transform[2] - true[2]) <= opts.angular_step_rad + 1e-9
+    assert abs(full.score - 0.5 * only.score) < 0.02

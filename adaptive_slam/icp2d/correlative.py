@@ -94,7 +94,9 @@ class LikelihoodGrid:
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         if extra_extent is not None:
             lo, hi = np.minimum(lo, extra_extent[0]), np.maximum(hi, extra_extent[1])
-        pad = margin_m + (options.coarse_factor + 2) * res
+        # two windows plus a coarse block: a source point outside the band where the whole window
+        # fits in the grid is then farther than one window from every target point
+        pad = 2.0 * margin_m + (options.coarse_factor + 2) * res
         self.origin = lo - pad
         size = np.ceil((hi + pad - self.origin) / res).astype(int) + 1
         occ = np.ones(tuple(size), dtype=bool)
@@ -169,15 +171,21 @@ def correlative_match(
     c, s = np.cos(thetas)[:, None], np.sin(thetas)[:, None]
     rx = c * src[None, :, 0] - s * src[None, :, 1] + x0[0]
     ry = s * src[None, :, 0] + c * src[None, :, 1] + x0[1]
-    base_cells = grid.cells(np.stack([rx, ry], axis=-1))
+    base_cells = np.floor((np.stack([rx, ry], axis=-1) - grid.origin) / grid.resolution)
     # keep base + offset inside the grid: clip the base so the whole window stays in range
-    lo_c, hi_c = n_lin + f, grid.shape - 1 - (n_lin + f)
-    base = grid.flat(np.clip(base_cells, lo_c, np.maximum(hi_c, lo_c)))  # (R, N)
+    lo_c, hi_c = n_lin, grid.shape - n_lin - f
+    # a point whose cell leaves no room for the whole window inside the grid scores 0: the grid's
+    # padding makes it farther than one window from every target point. (Clipping it into the
+    # grid instead would let the window's offsets carry it onto target points it cannot reach.)
+    inside = np.all((base_cells >= lo_c) & (base_cells <= hi_c), axis=-1).astype(np.float32)
+    clipped = np.clip(base_cells, lo_c, np.maximum(hi_c, lo_c)).astype(np.intp)
+    base = grid.flat(clipped)  # (R, N)
+    n_src = src.shape[0]
     ox, oy = np.meshgrid(coarse_offsets, coarse_offsets, indexing="ij")
     offs = np.stack([ox.ravel(), oy.ravel()], axis=-1)  # (T, 2)
     offs_flat = offs[:, 0] * grid.shape[1] + offs[:, 1]
     idx = base[:, None, :] + offs_flat[None, :, None]  # (R, T, N)
-    coarse_scores = grid.coarse_flat[idx].mean(axis=2)  # (R, T)
+    coarse_scores = (grid.coarse_flat[idx] @ inside[:, :, None])[..., 0] / n_src  # (R, T)
     # prior weights; on the coarse level the weight at the block's point nearest the initial guess,
     # so the coarse score stays an upper bound of the weighted fine scores below it
     rot_w = _prior(opts.angular_step_rad * np.arange(-n_rot, n_rot + 1), opts.prior_sigma_theta_rad)
@@ -202,7 +210,8 @@ def correlative_match(
             break
         ri, ti = np.unravel_index(batch, coarse_scores.shape)
         cand = offs_flat[ti][:, None] + block_flat[None, :]  # (B, f²)
-        vals = grid.fine_flat[base[ri][:, None, :] + cand[:, :, None]].mean(axis=2)  # (B, f²)
+        looked_up = grid.fine_flat[base[ri][:, None, :] + cand[:, :, None]]  # (B, f², N)
+        vals = (looked_up @ inside[ri][:, :, None])[..., 0] / n_src  # (B, f²)
         cand_xy = (offs[ti][:, None, :] + block[None, :, :]) * res
         vals = vals * rot_w[ri][:, None]
         vals = vals * _prior(np.hypot(cand_xy[..., 0], cand_xy[..., 1]), opts.prior_sigma_xy_m)
@@ -217,7 +226,7 @@ def correlative_match(
     ri, dx, dy = best
     result_pose = pose(x0[0] + dx * res, x0[1] + dy * res, thetas[ri])
     # report the plain mean likelihood (without the prior weight) of the chosen pose
-    likelihood = float(grid.fine_flat[base[ri] + dx * grid.shape[1] + dy].mean())
+    likelihood = float(grid.fine_flat[base[ri] + dx * grid.shape[1] + dy] @ inside[ri]) / n_src
     return CorrelativeResult(result_pose, likelihood, n_eval, 1e3 * (time.perf_counter() - start))
 
 

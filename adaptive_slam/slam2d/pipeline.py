@@ -285,10 +285,10 @@ class Slam2D:
             window_xy_m=t.correlative.window_xy_m + float(np.hypot(half[0], half[1])),
             window_theta_rad=min(np.pi, t.correlative.window_theta_rad + abs(float(half[2]))),
         )
-        grid = self._grid_for(target, centre, frame, opts)
         src = _crop(points, np.zeros(3), opts.max_range_m)
         if len(src) < 3:
             src = points
+        grid = self._grid_for(target, centre, src, opts)
         coarse = correlative_match(src, grid, centre, opts)
         alt = self._refine(points, target, coarse.transform, frame, fallback=True)
         if best is None or alt.inlier_ratio > best.inlier_ratio + t.fallback_margin:
@@ -369,11 +369,11 @@ class Slam2D:
         return _Match(se2.compose(frame, icp.transform), icp, ratio, fallback)
 
     def _grid_for(
-        self, target: TargetCloud, centre: FloatArray, frame: FloatArray, opts: CorrelativeOptions
+        self, target: TargetCloud, centre: FloatArray, src: FloatArray, opts: CorrelativeOptions
     ) -> LikelihoodGrid:
-        # the grid spans the target cropped to the scan's reach around the window, plus the window:
-        # source points that fall outside it have no target point within reach and score zero
-        reach = opts.max_range_m + opts.window_xy_m
+        # the grid spans the target cropped to the scan's actual reach around the window, plus the
+        # window: target points beyond it cannot be reached by any source point in any window pose
+        reach = float(np.sqrt((src**2).sum(axis=1).max())) + opts.window_xy_m
         pts = _crop(target.points, centre, reach)
         if len(pts) < 3:
             pts = target.points
@@ -454,12 +454,13 @@ class Slam2D:
         opts = replace(
             t.correlative, window_xy_m=lc.window_xy_m, window_theta_rad=lc.window_theta_rad
         )
+        src = _crop(points, np.zeros(3), opts.max_range_m)
+        reach = float(np.sqrt((src**2).sum(axis=1).max())) if len(src) else 0.0
         submap = _crop(
             voxel_downsample(np.vstack(parts), t.local_map_voxel_m),
             initial,
-            opts.max_range_m + opts.window_xy_m,
+            reach + opts.window_xy_m,
         )
-        src = _crop(points, np.zeros(3), opts.max_range_m)
         if len(submap) < 10 or len(src) < 10:
             return None
         grid = LikelihoodGrid(submap, opts, opts.window_xy_m)
