@@ -11,7 +11,6 @@ g = JᵀWr (W = robust-kernel weights, identity by default), as the paper's Δx 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -120,7 +119,7 @@ def _svd_step(q: FloatArray, p: FloatArray, w: FloatArray | None) -> tuple[Float
         cov = ((q - q_bar) * ws[:, None]).T @ (p - p_bar)
     u, _, vt = np.linalg.svd(cov)
     rot = vt.T @ u.T
-    if np.linalg.det(rot) < 0:  # reflection: flip the weakest axis
+    if rot[0, 0] * rot[1, 1] - rot[0, 1] * rot[1, 0] < 0:  # reflection: flip the weakest axis
         vt[-1] *= -1.0
         rot = vt.T @ u.T
     t = p_bar - rot @ q_bar
@@ -132,11 +131,17 @@ def _gn_p2p_system(
     x: FloatArray, q: FloatArray, p: FloatArray, w: FloatArray | None
 ) -> tuple[FloatArray, FloatArray]:
     """H = JᵀWJ and g = JᵀWr of the point-to-point residual; J rows [1, 0, a] and [0, 1, b]."""
-    c, s = np.cos(x[2]), np.sin(x[2])
-    a = -q[:, 0] * s - q[:, 1] * c  # ∂(R q)_x / ∂θ
-    b = q[:, 0] * c - q[:, 1] * s  # ∂(R q)_y / ∂θ
-    rx = c * q[:, 0] - s * q[:, 1] + x[0] - p[:, 0]
-    ry = s * q[:, 0] + c * q[:, 1] + x[1] - p[:, 1]
+    return _gn_p2p_moved(transform_points(x, q), x, p, w)
+
+
+def _gn_p2p_moved(
+    moved: FloatArray, x: FloatArray, p: FloatArray, w: FloatArray | None
+) -> tuple[FloatArray, FloatArray]:
+    # from the moved points h = R q + t: R q = h − t, so a = −(R q)_y and b = (R q)_x
+    a = x[1] - moved[:, 1]  # ∂(R q)_x / ∂θ = −q_x sinθ − q_y cosθ
+    b = moved[:, 0] - x[0]  # ∂(R q)_y / ∂θ = q_x cosθ − q_y sinθ
+    rx = moved[:, 0] - p[:, 0]
+    ry = moved[:, 1] - p[:, 1]
     # all weighted sums in one product: columns 1, a, b, a²+b², rx, ry, a·rx + b·ry
     cols = np.stack([np.ones_like(a), a, b, a * a + b * b, rx, ry, a * rx + b * ry])
     sums = cols.sum(axis=1) if w is None else cols @ w
@@ -149,20 +154,19 @@ def _gn_p2pl_system(
     x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray, w: FloatArray | None
 ) -> tuple[FloatArray, FloatArray]:
     """H and g of the point-to-line residual n·(R q + t − p); J = [n_x, n_y, n_x a + n_y b]."""
-    c, s = np.cos(x[2]), np.sin(x[2])
-    a = -q[:, 0] * s - q[:, 1] * c
-    b = q[:, 0] * c - q[:, 1] * s
-    r = n[:, 0] * (c * q[:, 0] - s * q[:, 1] + x[0] - p[:, 0]) + n[:, 1] * (
-        s * q[:, 0] + c * q[:, 1] + x[1] - p[:, 1]
-    )
+    return _gn_p2pl_moved(transform_points(x, q), x, p, n, w)
+
+
+def _gn_p2pl_moved(
+    moved: FloatArray, x: FloatArray, p: FloatArray, n: FloatArray, w: FloatArray | None
+) -> tuple[FloatArray, FloatArray]:
+    a = x[1] - moved[:, 1]
+    b = moved[:, 0] - x[0]
+    d = moved - p
+    r = n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1]
     jac = np.column_stack([n[:, 0], n[:, 1], n[:, 0] * a + n[:, 1] * b])
     jw = jac if w is None else jac * w[:, None]
     return jw.T @ jac, jw.T @ r
-
-
-def _point_to_line_norm(x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray) -> FloatArray:
-    moved = transform_points(x, q)
-    return np.abs(np.einsum("ij,ij->i", moved - p, n))
 
 
 def _prepare_source(source: ArrayLike) -> FloatArray:
@@ -248,12 +252,13 @@ def _iterate(
         dist, idx = tgt.nearest(moved)
         mask = np.isfinite(dist) if max_d is None else dist <= max_d
         n_corr = int(mask.sum())
+        every = n_corr == len(src)  # skip the fancy indexing when every pair counts
         if n_corr < opts.min_correspondences:
             message = f"{n_corr} correspondences (< {opts.min_correspondences})"
             if history:  # keep the last transform that had enough support
                 return finish(x_prev, True, message)
             return finish(x_initial, False, message)
-        err = float(dist[mask].mean())
+        err = float(dist.mean() if every else dist[mask].mean())
         if variant == "svd" and history and err > history[-1]:
             converged, message = True, "error increased; kept the last valid transform"
             return finish(x_prev, True, message)
@@ -274,9 +279,18 @@ def _iterate(
         if iterations >= opts.max_iterations:
             message = "maximum iterations reached"
             break
-        q, p = src[mask], tgt.points[idx[mask]]
+        matched = idx if every else idx[mask]
+        p = tgt.points[matched]
         x_prev = x.copy()
-        step = _STEPS[variant](x, q, p, None if normals is None else normals[idx[mask]], opts)
+        m = moved if every else moved[mask]  # the matched source points, already moved by x
+        step: tuple[FloatArray, FloatArray] | None
+        if variant == "svd":
+            step = _svd_update(x, m, p, opts)
+        elif variant == "gn_p2p":
+            step = _gn_p2p_update(x, m, p, opts)
+        else:
+            assert normals is not None
+            step = _gn_p2pl_update(x, m, p, normals[matched], opts)
         if step is None:
             message = "singular normal equations"
             return finish(x_prev, iterations > 0, message)
@@ -287,16 +301,12 @@ def _iterate(
 
 _STALL_ITERATIONS = 3
 
-StepFn = Callable[
-    [FloatArray, FloatArray, FloatArray, "FloatArray | None", IcpOptions],
-    "tuple[FloatArray, FloatArray] | None",
-]
 
-
-def _step_svd(
-    x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray | None, opts: IcpOptions
-) -> tuple[FloatArray, FloatArray] | None:
-    moved = transform_points(x, q)
+def _svd_update(
+    x: FloatArray, moved: FloatArray, p: FloatArray, opts: IcpOptions
+) -> tuple[FloatArray, FloatArray]:
+    """One classical ICP step from the source points already moved by x: the closed-form
+    alignment of the matched sets, composed onto x."""
     w = None
     if opts.robust_kernel != "none":
         res = np.linalg.norm(moved - p, axis=1)
@@ -355,26 +365,22 @@ def _gn_update(
     return new, hess
 
 
-def _step_gn_p2p(
-    x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray | None, opts: IcpOptions
+def _gn_p2p_update(
+    x: FloatArray, moved: FloatArray, p: FloatArray, opts: IcpOptions
 ) -> tuple[FloatArray, FloatArray] | None:
-    w = None
-    if opts.robust_kernel != "none":
-        res = np.linalg.norm(transform_points(x, q) - p, axis=1)
-        w = _robust_weights(res, opts.robust_kernel, opts.kernel_scale_m)
-    return _gn_update(x, *_gn_p2p_system(x, q, p, w), opts)
-
-
-def _step_gn_p2pl(
-    x: FloatArray, q: FloatArray, p: FloatArray, n: FloatArray | None, opts: IcpOptions
-) -> tuple[FloatArray, FloatArray] | None:
-    assert n is not None
     w = None
     if opts.robust_kernel != "none":
         w = _robust_weights(
-            _point_to_line_norm(x, q, p, n), opts.robust_kernel, opts.kernel_scale_m
+            np.linalg.norm(moved - p, axis=1), opts.robust_kernel, opts.kernel_scale_m
         )
-    return _gn_update(x, *_gn_p2pl_system(x, q, p, n, w), opts)
+    return _gn_update(x, *_gn_p2p_moved(moved, x, p, w), opts)
 
 
-_STEPS: dict[str, StepFn] = {"svd": _step_svd, "gn_p2p": _step_gn_p2p, "gn_p2pl": _step_gn_p2pl}
+def _gn_p2pl_update(
+    x: FloatArray, moved: FloatArray, p: FloatArray, n: FloatArray, opts: IcpOptions
+) -> tuple[FloatArray, FloatArray] | None:
+    w = None
+    if opts.robust_kernel != "none":
+        res = np.abs(np.einsum("ij,ij->i", moved - p, n))
+        w = _robust_weights(res, opts.robust_kernel, opts.kernel_scale_m)
+    return _gn_update(x, *_gn_p2pl_moved(moved, x, p, n, w), opts)

@@ -73,9 +73,12 @@ class KDTree2D:
     ) -> tuple[FloatArray, NDArray[np.intp]]:
         """Distances and indices of the ``k`` nearest points of each query point (M, 2)."""
         q = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
-        with single_thread():
+        if _DEPTH > 0:  # already pinned by the caller (a registration): skip the context
             dist, idx = self._tree.query(q, k=k, distance_upper_bound=distance_upper_bound)
-        return np.asarray(dist, dtype=np.float64), np.asarray(idx, dtype=np.intp)
+        else:
+            with single_thread():
+                dist, idx = self._tree.query(q, k=k, distance_upper_bound=distance_upper_bound)
+        return np.asarray(dist, dtype=np.float64), idx.astype(np.intp)
 
 
 def _as_points(points: ArrayLike, name: str) -> FloatArray:
