@@ -26,7 +26,7 @@ from adaptive_slam.icp2d.correlative import (
     LikelihoodGrid,
     correlative_match,
 )
-from adaptive_slam.icp2d.matchers import RegistrationResult, register
+from adaptive_slam.icp2d.matchers import IcpOptions, RegistrationResult, register
 from adaptive_slam.icp2d.target import TargetCloud
 from adaptive_slam.pipeline import ParamSpec, StepResult, clamp_params
 from adaptive_slam.slam2d.config import Slam2DConfig
@@ -186,7 +186,8 @@ class Slam2D:
         self._motion = se2.between(self._last_pose, pose)
         self._last_pose = pose
         loop = False
-        if self._is_keyframe(pose):
+        is_keyframe = self._is_keyframe(pose)
+        if is_keyframe:
             loop = self._add_keyframe(points, scan, pose)
             pose = self._last_pose
         else:
@@ -202,8 +203,7 @@ class Slam2D:
             final_error_m=match.icp.final_error,
             inlier_ratio=match.inlier_ratio,
             fallback=match.fallback,
-            is_keyframe=self._track[-1][1] == len(self.keyframes) - 1
-            and not self._track[-1][2].any(),
+            is_keyframe=is_keyframe,
             loop_closed=loop,
         )
         return StepResult(pose.copy(), stats)
@@ -331,14 +331,10 @@ class Slam2D:
         guess_world = se2.compose(self._last_pose, np.array([t_new[0], t_new[1], rel[2]]))
         target, frame = self._target_and_frame()
         icp_opts = replace(t.icp, degeneracy_ratio=t.degenerate_ratio)
-        icp = register(
-            points, target, se2.between(frame, guess_world), variant=t.variant, options=icp_opts
+        remapped = self._refine(
+            points, target, se2.between(frame, guess_world), frame, match.fallback, icp_opts
         )
-        dist, _ = target.nearest(se2.transform_points(icp.transform, points))
-        ratio = float(np.mean(dist <= t.inlier_distance_m))
-        if ratio < t.good_match_ratio:
-            return match
-        return _Match(se2.compose(frame, icp.transform), icp, ratio, match.fallback)
+        return remapped if remapped.inlier_ratio >= t.good_match_ratio else match
 
     def _hypotheses(self, prediction: FloatArray, frame: FloatArray) -> list[FloatArray]:
         last = self._last_pose
@@ -361,9 +357,12 @@ class Slam2D:
         initial: FloatArray,
         frame: FloatArray,
         fallback: bool,
+        options: IcpOptions | None = None,
     ) -> _Match:
+        """ICP from ``initial`` (in the target's frame) and the share of points within the inlier
+        distance afterwards; the pose is returned in the world frame."""
         t = self.config.tracking
-        icp = register(points, target, initial, variant=t.variant, options=t.icp)
+        icp = register(points, target, initial, variant=t.variant, options=options or t.icp)
         dist, _ = target.nearest(se2.transform_points(icp.transform, points))
         ratio = float(np.mean(dist <= t.inlier_distance_m))
         return _Match(se2.compose(frame, icp.transform), icp, ratio, fallback)
