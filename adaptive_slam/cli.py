@@ -4,6 +4,8 @@ Sub-commands:
 - ``slam2d``: the 2D ICP SLAM on a log; flags are shortcuts for keys of the Hydra config
   ``conf/slam2d.yaml`` and any further ``key=value`` argument overrides that config.
 - ``icp-ab``: the AGV paper's A/B scan-matching experiment on the simulated room.
+- ``localize``: simulate laps on a race track and localize them against its prior map with a
+  static front-end configuration (``conf/localize.yaml``, ``conf/frontend/*.yaml``).
 """
 
 from __future__ import annotations
@@ -163,6 +165,76 @@ def cmd_icp_ab(args: argparse.Namespace) -> int:
     return 0
 
 
+def _localize_overrides(args: argparse.Namespace) -> list[str]:
+    mapping = {
+        "scenario.track": args.track,
+        "laps": args.laps,
+        "seed": args.seed,
+        "out": args.out,
+        "progress": False if args.no_progress else None,
+    }
+    out = [f"frontend={args.params}"] if args.params else []
+    for key, value in mapping.items():
+        if value is not None:
+            out.append(f"{key}={json.dumps(value) if isinstance(value, str) else value}")
+    return out + list(args.overrides)
+
+
+def cmd_localize(args: argparse.Namespace) -> int:
+    """Simulate and localize laps; write the per-scan CSV, trajectories, metrics and plots."""
+    from adaptive_slam.config_build import build_dataclass
+    from adaptive_slam.lidar.localizer import FrontEndConfig
+    from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, run_laps
+    from adaptive_slam.lidar.report import (
+        lap_metrics,
+        write_metrics,
+        write_plots,
+        write_rows_csv,
+        write_trajectories,
+    )
+
+    cfg = _compose("localize", _localize_overrides(args))
+    frontend = build_dataclass(FrontEndConfig, cfg.pop("frontend"), prefix="frontend")
+    scenario_cfg = build_dataclass(ScenarioConfig, cfg.pop("scenario"), prefix="scenario")
+    out = Path(str(cfg["out"]))
+    cache = Path(str(cfg["map_cache"])) if cfg["map_cache"] else None
+    scenario = RaceScenario(scenario_cfg, map_cache=cache)
+    rows, records, drive, est = run_laps(
+        scenario,
+        frontend,
+        laps=int(cfg["laps"]),
+        seed=int(cfg["seed"]),
+        stop_lap_on_failure=bool(cfg["stop_lap_on_failure"]),
+        progress=bool(cfg["progress"]) and sys.stderr.isatty(),
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = lap_metrics(rows, records)
+    metrics.update(
+        track=scenario.track.name,
+        params=args.params or "initial_tuned",
+        seed=int(cfg["seed"]),
+        frontend=frontend.params,
+    )
+    write_rows_csv(out / "scans.csv", rows)
+    write_trajectories(out, drive.times, est)
+    write_plots(out, rows, scenario.track.centre)
+    write_metrics(out, metrics)
+    keys = (
+        "track",
+        "laps",
+        "failed_laps",
+        "n_scans",
+        "max_position_error_m",
+        "mean_position_error_m",
+        "icp_time_ms_mean",
+        "icp_time_ms_p95",
+        "compute_cost_mean",
+    )
+    print(json.dumps({k: metrics[k] for k in keys}, indent=2))
+    print(f"wrote {out}/{{scans.csv,trajectory.tum,trajectory.kitti,metrics.json,*.png}}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``adaptive-slam`` command."""
     parser = argparse.ArgumentParser(prog="adaptive-slam", description=__doc__.split("\n")[0])
@@ -191,6 +263,17 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--repeats", type=int, default=20, help="timing repetitions per variant")
     a.add_argument("--out", help="directory for ab_results.json")
     a.set_defaults(func=cmd_icp_ab)
+    loc = sub.add_parser("localize", help="simulate and localize laps on a race track")
+    loc.add_argument("--track", help="track name (../shared/data/tracks, embedded IMS) or csv")
+    loc.add_argument("--laps", type=int)
+    loc.add_argument("--seed", type=int)
+    loc.add_argument("--params", help="static configuration: a file of conf/frontend/")
+    loc.add_argument("--out", help="output directory")
+    loc.add_argument("--no-progress", action="store_true")
+    loc.add_argument(
+        "overrides", nargs="*", help="Hydra overrides, e.g. frontend.params.voxel_size_m=2"
+    )
+    loc.set_defaults(func=cmd_localize)
     return parser
 
 

@@ -40,3 +40,31 @@ def read_scan_log(path: str | Path, *, lenient: bool = False) -> ScanLog:
     if path.suffix.lower() == ".csv":
         return read_rplidar_csv(path, lenient=lenient)
     return read_carmen(path, lenient=lenient)
+
+
+# 3D LiDAR folders (KITTI-style .bin sequences, PCD/PLY folders)
+from adaptive_slam.datasets.kitti import (  # noqa: E402
+    KittiFolder,
+    camera_to_lidar_poses,
+    lidar_to_camera_poses,
+    read_calib_tr,
+    read_kitti_bin,
+    write_kitti_folder,
+)
+from adaptive_slam.datasets.pointcloud import PointCloudScan  # noqa: E402
+from adaptive_slam.datasets.pointcloud_folder import (  # noqa: E402
+    PointCloudFolder,
+    read_point_cloud_file,
+)
+
+__all__ += [
+    "KittiFolder",
+    "PointCloudFolder",
+    "PointCloudScan",
+    "camera_to_lidar_poses",
+    "lidar_to_camera_poses",
+    "read_calib_tr",
+    "read_kitti_bin",
+    "read_point_cloud_file",
+    "write_kitti_folder",
+]

@@ -41,7 +41,7 @@ class PointCloudScan:
     def select(self, mask: NDArray[np.bool_]) -> PointCloudScan:
         """The scan restricted to ``mask`` (boolean or index array), all fields kept aligned."""
 
-        def pick(a: NDArray | None) -> NDArray | None:  # type: ignore[type-arg]
+        def pick(a: NDArray | None) -> NDArray | None:
             return None if a is None else a[mask]
 
         return PointCloudScan(

@@ -29,3 +29,34 @@ __all__ = [
     "simulate_ab_pair",
     "simulate_run",
 ]
+
+# the race car and its IMU (3D racing simulation)
+from adaptive_slam.sim.imu import (  # noqa: E402
+    ImuData,
+    ImuNoise,
+    read_imu_csv,
+    simulate_imu,
+    write_imu_csv,
+)
+from adaptive_slam.sim.vehicle import (  # noqa: E402
+    Drive,
+    DriveConfig,
+    LoopPath,
+    select_line,
+    simulate_drive,
+    speed_profile,
+)
+
+__all__ += [
+    "Drive",
+    "DriveConfig",
+    "ImuData",
+    "ImuNoise",
+    "LoopPath",
+    "read_imu_csv",
+    "select_line",
+    "simulate_drive",
+    "simulate_imu",
+    "speed_profile",
+    "write_imu_csv",
+]

@@ -19,8 +19,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive_slam.datasets.scan import LaserScan
+from adaptive_slam.errors import AdaptiveSlamError
 from adaptive_slam.geometry import se2
 from adaptive_slam.geometry.trajectory import Trajectory2D
+from adaptive_slam.icp2d.constrainability import constrainability_and_eigenvalues
 from adaptive_slam.icp2d.correlative import (
     CorrelativeOptions,
     LikelihoodGrid,
@@ -66,6 +68,30 @@ class _Match:
     fallback: bool
 
 
+@dataclass
+class TrackedScan:
+    """A scan aligned by :meth:`Slam2D.track` but not yet committed to the map: what a controller
+    sees before deciding whether it becomes a keyframe and whether a loop search runs.
+
+    ``pose`` [x, y, θ] is the registered world pose, ``motion`` the pose relative to the last
+    keyframe (what the keyframe rule thresholds), ``keyframe_rule`` the built-in rule's decision and
+    ``match`` the registration's stats (``inlier_ratio``, ``final_error_m``, ...; empty for the
+    first scan, which is always a keyframe). ``skipped`` scans (too few valid beams) keep the last
+    pose and are not mapped.
+    """
+
+    scan: LaserScan
+    points: FloatArray
+    pose: FloatArray
+    motion: FloatArray
+    keyframe_rule: bool
+    stats: dict[str, Any]
+    match: dict[str, Any]
+    elapsed_ms: float
+    first: bool = False
+    skipped: bool = False
+
+
 def _translation_shape(icp: RegistrationResult, min_ratio: float) -> FloatArray | None:
     """The ICP's translational information (rotation marginalised), in the frame of the aligned
     scan and scaled to a largest eigenvalue of 1 (smaller ones floored at ``min_ratio``)."""
@@ -90,6 +116,10 @@ class Slam2D:
     """The 2D ICP SLAM; implements the pipeline protocol (``step``, ``params``, ``set_params``,
     ``param_space``). Poses are [x, y, θ] in the frame of the first scan."""
 
+    #: sizes of the constrainability score [θ, x, y] and of the SE(2) pose [x, y, θ]
+    score_dim = 3
+    pose_dim = 3
+
     def __init__(self, config: Slam2DConfig | None = None) -> None:
         self.config = config or Slam2DConfig()
         self.graph = PoseGraph2D(self.config.pose_graph)
@@ -106,6 +136,7 @@ class Slam2D:
         self._since_loop_attempt = 0
         self._last_shape: FloatArray | None = None
         self._speeds: list[float] = []
+        self._pending: TrackedScan | None = None
         self.counters = {
             "n_scans": 0,
             "n_skipped_scans": 0,
@@ -161,34 +192,91 @@ class Slam2D:
             self._rebuild_local_map()
         return applied
 
-    def step(self, scan: LaserScan) -> StepResult:
-        """Process one scan; returns its pose estimate and a stats record."""
+    def step(
+        self, scan: LaserScan, keyframe: bool | None = None, loop: bool | None = None
+    ) -> StepResult:
+        """Process one scan (:meth:`track`, then :meth:`commit` with the given decisions; ``None``
+        keeps the built-in rules); returns its pose estimate and a stats record."""
+        return self.commit(self.track(scan), keyframe=keyframe, loop=loop)
+
+    def track(self, scan: LaserScan) -> TrackedScan:
+        """Filter, predict and align one scan — its pose is known afterwards — without touching
+        the map; every call must be followed by :meth:`commit` of the returned scan, which decides
+        whether it becomes a keyframe. Raises :class:`AdaptiveSlamError` while a scan is pending."""
+        if self._pending is not None:
+            raise AdaptiveSlamError(
+                f"scan {self._pending.scan.index} is tracked but not committed; commit() it first"
+            )
         start = time.perf_counter()
         points, fstats = scan_to_points(scan, self.config.scan_filter)
         self.counters["n_invalid_beams"] += fstats.n_nonfinite
         stats: dict[str, Any] = {"scan_index": scan.index, "n_points": len(points)}
+        zero = np.zeros(3)
         if len(points) < self.config.scan_filter.min_points:
             self.counters["n_skipped_scans"] += 1
             stats["skip_reason"] = f"{len(points)} valid beams"
-            return StepResult(self._last_pose.copy(), stats, skipped=True)
-        self.counters["n_scans"] += 1
-        if not self.keyframes:
+            stats.update(self._schema_stats(points, None, skipped=True))
+            pending = TrackedScan(
+                scan, points, self._last_pose.copy(), zero, False, stats, {}, 0.0, skipped=True
+            )
+        elif not self.keyframes:
+            self.counters["n_scans"] += 1
             self._last_odom = None if scan.odometry is None else np.asarray(scan.odometry)
-            self._add_keyframe(points, scan, np.zeros(3))
+            stats.update(self._schema_stats(points, None))
+            pending = TrackedScan(scan, points, zero, zero, True, stats, {}, 0.0, first=True)
+        else:
+            self.counters["n_scans"] += 1
+            prediction = self._predict(scan)
+            match = self._match(points, prediction)
+            match = self._resolve_degeneracy(points, match)
+            t = self.config.tracking
+            self._last_shape = _translation_shape(match.icp, t.min_information_ratio)
+            pose = match.pose
+            self._motion = se2.between(self._last_pose, pose)
+            self._last_pose = pose
+            match_stats = dict(
+                icp_time_ms=match.icp.time_ms,
+                iterations=match.icp.iterations,
+                n_correspondences=match.icp.n_correspondences,
+                final_error_m=match.icp.final_error,
+                inlier_ratio=match.inlier_ratio,
+                fallback=match.fallback,
+                **self._schema_stats(points, match),
+            )
+            motion = se2.between(self.graph.poses[-1], pose)
+            rule = self._is_keyframe(pose)
+            pending = TrackedScan(scan, points, pose.copy(), motion, rule, stats, match_stats, 0.0)
+        pending.elapsed_ms = 1e3 * (time.perf_counter() - start)
+        self._pending = pending
+        return pending
+
+    def commit(
+        self, tracked: TrackedScan, keyframe: bool | None = None, loop: bool | None = None
+    ) -> StepResult:
+        """Map the scan of the last :meth:`track`: it becomes a keyframe if ``keyframe`` (``None``:
+        the built-in distance/angle rule, ``tracked.keyframe_rule``; the first scan always does);
+        at a keyframe, ``loop`` decides whether a loop-closure search runs (``None``: the built-in
+        schedule — loop closure enabled and ``attempt_every`` keyframes since the last search;
+        ``True``: search now, even with loop closure disabled; ``False``: no search). A search
+        verifies the keyframes of :meth:`loop_candidates`. Returns the pose and stats record."""
+        if tracked is not self._pending:
+            raise AdaptiveSlamError(f"scan {tracked.scan.index} is not the pending tracked scan")
+        self._pending = None
+        if tracked.skipped:
+            return StepResult(tracked.pose.copy(), tracked.stats, skipped=True)
+        start = time.perf_counter()
+        points, scan, stats = tracked.points, tracked.scan, tracked.stats
+        if tracked.first:
+            self._add_keyframe(points, scan, np.zeros(3), loop)
             self._prev_points = TargetCloud(points, self.config.tracking.icp.normal_neighbours)
-            stats.update(time_ms=1e3 * (time.perf_counter() - start), is_keyframe=True)
+            elapsed = tracked.elapsed_ms + 1e3 * (time.perf_counter() - start)
+            stats.update(time_ms=elapsed, is_keyframe=True)
             return StepResult(np.zeros(3), stats)
-        prediction = self._predict(scan)
-        match = self._match(points, prediction)
-        match = self._resolve_degeneracy(points, match)
-        self._last_shape = _translation_shape(match.icp, self.config.tracking.min_information_ratio)
-        pose = match.pose
-        self._motion = se2.between(self._last_pose, pose)
-        self._last_pose = pose
-        loop = False
-        is_keyframe = self._is_keyframe(pose)
+        pose = tracked.pose
+        closed = False
+        is_keyframe = tracked.keyframe_rule if keyframe is None else bool(keyframe)
         if is_keyframe:
-            loop = self._add_keyframe(points, scan, pose)
+            closed = self._add_keyframe(points, scan, pose, loop)
             pose = self._last_pose
         else:
             kf = len(self.keyframes) - 1
@@ -196,15 +284,10 @@ class Slam2D:
         if self.config.tracking.mode == "scan2scan":
             self._prev_points = TargetCloud(points, self.config.tracking.icp.normal_neighbours)
         stats.update(
-            time_ms=1e3 * (time.perf_counter() - start),
-            icp_time_ms=match.icp.time_ms,
-            iterations=match.icp.iterations,
-            n_correspondences=match.icp.n_correspondences,
-            final_error_m=match.icp.final_error,
-            inlier_ratio=match.inlier_ratio,
-            fallback=match.fallback,
+            time_ms=tracked.elapsed_ms + 1e3 * (time.perf_counter() - start),
+            **tracked.match,
             is_keyframe=is_keyframe,
-            loop_closed=loop,
+            loop_closed=closed,
         )
         return StepResult(pose.copy(), stats)
 
@@ -336,6 +419,57 @@ class Slam2D:
         )
         return remapped if remapped.inlier_ratio >= t.good_match_ratio else match
 
+    def _schema_stats(
+        self, points: FloatArray, match: _Match | None, skipped: bool = False
+    ) -> dict[str, Any]:
+        """The common stats schema (``adaptive_slam.pipeline.STATS_KEYS``) of one scan; with a
+        ``match``, less ``icp_time_ms`` and ``iterations``, which the match record already holds.
+        The constrainability score [θ, x, y] and the eigenvalues of H = JᵀJ come from the final
+        match's pairs, re-found by one nearest-neighbour query at the registered pose (the matcher
+        does not return them): point-to-line pairs for ``gn_p2pl``, point-to-point otherwise. A
+        first scan is scored against itself; a skipped one gets zeros. ρ is the ICP's final mean
+        correspondence distance (NaN without a registration); healthy = converged and the inlier
+        ratio at the good-match threshold."""
+        t = self.config.tracking
+        out: dict[str, Any] = dict(
+            icp_time_ms=0.0,
+            compute_cost=0.0,
+            residual=float("nan"),
+            n_down=len(points),
+            n_match=0,
+            iterations=0,
+            constrainability=np.zeros(3),
+            hessian_eigenvalues=np.zeros(3),
+            healthy=not skipped,
+        )
+        if skipped:
+            return out
+        if match is None:
+            target, x = TargetCloud(points, t.icp.normal_neighbours), np.zeros(3)
+        else:
+            target, x = self._target_and_frame()[0], match.icp.transform  # x: target frame
+        dist, idx = target.nearest(se2.transform_points(x, points))
+        max_d = t.icp.max_correspondence_distance_m
+        mask = np.isfinite(dist) if max_d is None else dist <= max_d
+        if t.variant == "gn_p2pl":
+            normals = target.normals[idx[mask]] @ se2.rotation(float(x[2]))  # rows Rᵀn: sensor
+            c, eig = constrainability_and_eigenvalues(points[mask], normals)
+        else:
+            c, eig = constrainability_and_eigenvalues(p2p_points=points[mask])
+        out.update(constrainability=c, hessian_eigenvalues=eig)
+        if match is None:
+            return out
+        icp = match.icp
+        for key in ("icp_time_ms", "iterations"):
+            del out[key]
+        out.update(
+            compute_cost=float(len(points) * icp.iterations),
+            residual=float(icp.final_error),
+            n_match=int(icp.n_correspondences),
+            healthy=bool(icp.converged and match.inlier_ratio >= t.good_match_ratio),
+        )
+        return out
+
     def _hypotheses(self, prediction: FloatArray, frame: FloatArray) -> list[FloatArray]:
         last = self._last_pose
         m = self._motion
@@ -385,15 +519,18 @@ class Slam2D:
             np.hypot(rel[0], rel[1]) >= t.keyframe_distance_m or abs(rel[2]) >= t.keyframe_angle_rad
         )
 
-    def _add_keyframe(self, points: FloatArray, scan: LaserScan, pose: FloatArray) -> bool:
-        """Add a keyframe (and pose-graph node) at ``pose``; try a loop closure. Returns whether a
-        loop was closed."""
+    def _add_keyframe(
+        self, points: FloatArray, scan: LaserScan, pose: FloatArray, loop: bool | None = None
+    ) -> bool:
+        """Add a keyframe (and pose-graph node) at ``pose``; try a loop closure (``loop``: the
+        controller's decision, ``None``: the built-in schedule). Returns whether one was closed."""
         odometry = None if not self.keyframes else se2.between(self.graph.poses[-1], pose)
         self.keyframes.append(Keyframe(points, scan.index, scan.timestamp))
         kf = self.graph.add_node(pose, odometry, self._last_shape if odometry is not None else None)
         self._track.append((scan.timestamp, kf, np.zeros(3)))
         lc = self.config.loop_closure
-        closed = self._try_loop_closure(kf) if self.config.loop_closure_enabled else False
+        searching = loop is not None or self.config.loop_closure_enabled
+        closed = self._try_loop_closure(kf, loop) if searching else False
         self.graph.optimize(extra_iterations=3 if closed else 0)
         if closed and self.graph.prune_last_loop(lc.max_residual_m, lc.max_residual_rad):
             self.counters["n_loop_pruned"] += 1
@@ -417,17 +554,29 @@ class Slam2D:
         pts = voxel_downsample(np.vstack(parts), t.local_map_voxel_m)
         self._local = TargetCloud(pts, t.icp.normal_neighbours)
 
-    def _try_loop_closure(self, kf: int) -> bool:
+    def loop_candidates(
+        self, pose: FloatArray, kf: int | None = None
+    ) -> tuple[NDArray[np.int64], FloatArray]:
+        """The keyframes a loop search from ``pose`` at keyframe id ``kf`` (default: the next new
+        keyframe) would consider: at least ``min_separation_keyframes`` older and within
+        ``search_radius_m``, nearest first (a search verifies the first ``max_candidates``).
+        Returns their ids and distances in metres."""
+        lc = self.config.loop_closure
+        kf = len(self.keyframes) if kf is None else kf
+        old = self.graph.poses[: max(kf - lc.min_separation_keyframes, 0)]
+        dist = np.hypot(old[:, 0] - pose[0], old[:, 1] - pose[1])
+        order = np.argsort(dist)
+        order = order[dist[order] <= lc.search_radius_m]
+        return order.astype(np.int64), dist[order]
+
+    def _try_loop_closure(self, kf: int, decision: bool | None = None) -> bool:
         lc = self.config.loop_closure
         self._since_loop_attempt += 1
-        if self._since_loop_attempt < lc.attempt_every or kf <= lc.min_separation_keyframes:
+        due = self._since_loop_attempt >= lc.attempt_every if decision is None else decision
+        if not due or kf <= lc.min_separation_keyframes:
             return False
-        poses = self.graph.poses
-        current = poses[kf]
-        old = poses[: kf - lc.min_separation_keyframes]
-        dist = np.hypot(old[:, 0] - current[0], old[:, 1] - current[1])
-        order = np.argsort(dist)
-        candidates = [int(i) for i in order[: lc.max_candidates] if dist[i] <= lc.search_radius_m]
+        ids, _ = self.loop_candidates(self.graph.poses[kf], kf)
+        candidates = [int(i) for i in ids[: lc.max_candidates]]
         if not candidates:
             return False
         self._since_loop_attempt = 0

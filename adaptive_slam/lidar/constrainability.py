@@ -1,0 +1,274 @@
+"""The constrainability score: a 6-DoF measure of scan degeneracy from ICP residual sensitivities.
+
+Implements section II-A ("Environmental Constrainability Estimation") of the racing paper. For a
+point-to-plane correspondence ``(p_i, n_i)`` the residual ``r = n_iᵀ(R(θ) p_i + t − q_i)`` has the
+Jacobian ``J_i^p2pl = n_iᵀ[−[p_i]×, I3]`` at θ = 0, for a point-to-point correspondence
+``r = R(θ) p_i + t − q_i`` it is ``J_i^p2p = [−[p_i]×, I3]``; the Gauss-Newton normal matrix is
+``H = Σ JᵀJ`` (eq. 1). The paper keeps only the diagonal of ``H``::
+
+    C^p2pl = Σ_i [(p_i × n_i) ⊙ (p_i × n_i); n_i ⊙ n_i]
+    C^p2p  = Σ_i [(11ᵀ − I)(p_i ⊙ p_i); 1]
+    C^tot  = C^p2pl + C^p2p
+    c^θ = C^tot,θ / ‖C^tot,θ‖∞,  c^t = C^tot,t / ‖C^tot,t‖∞,  c = [c^θ; c^t] ∈ [0, 1]^6   (2), (3)
+
+The pose vector is ordered as the paper's ξ = [θᵀ tᵀ]ᵀ: rotation about x, y, z, then translation
+along x, y, z. Points ``p_i`` and normals ``n_i`` are expressed in the sensor frame (the frame the
+perturbation ξ acts in), in metres; a low entry means the scene constrains that axis weakly.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+class NearestNeighbourIndex(Protocol):
+    """Anything answering ``query(x (N, 3), k=1, distance_upper_bound=r) -> (d (N,), idx (N,))``
+    like scipy's ``cKDTree`` or pykdtree's ``KDTree``; a missing neighbour has ``d = inf`` and
+    ``idx = len(data)``."""
+
+    def query(
+        self, x: FloatArray, /, *, k: int = ..., distance_upper_bound: float = ...
+    ) -> tuple[Any, Any]: ...
+
+
+def _as_points(name: str, value: ArrayLike) -> FloatArray:
+    """``value`` as a finite float64 (N, 3) array; ``ValueError`` naming ``name`` otherwise."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.ndim == 1 and a.size == 0:  # an empty list: zero correspondences
+        a = a.reshape(0, 3)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3), got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name} has non-finite entries")
+    return a
+
+
+def _check_inputs(
+    plane_points: ArrayLike, plane_normals: ArrayLike, point_points: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The three correspondence arrays validated: (N, 3), (N, 3) and (M, 3), finite float64."""
+    p_pl = _as_points("plane_points", plane_points)
+    n_pl = _as_points("plane_normals", plane_normals)
+    p_pp = _as_points("point_points", point_points)
+    if len(n_pl) != len(p_pl):
+        raise ValueError(
+            f"plane_normals has {len(n_pl)} rows for {len(p_pl)} plane_points; they must match"
+        )
+    return p_pl, n_pl, p_pp
+
+
+def constrainability_diagonal(
+    plane_points: ArrayLike, plane_normals: ArrayLike, point_points: ArrayLike
+) -> FloatArray:
+    """The unnormalised diagonal ``C^tot = C^p2pl + C^p2p`` (6,), float64, ordered [θx θy θz tx ty
+    tz]. ``plane_points`` (N, 3) m and ``plane_normals`` (N, 3) are the point-to-plane pairs,
+    ``point_points`` (M, 3) m the point-to-point ones, all in the sensor frame; rotation entries are
+    in m² (normals are used as given, unit length expected), translation entries are counts (for
+    unit normals). Equals ``diag(normal_matrix(...))``; zero correspondences give zeros.
+    """
+    p_pl, n_pl, p_pp = _check_inputs(plane_points, plane_normals, point_points)
+    pxn = np.cross(p_pl, n_pl)  # p_i × n_i
+    sq_pp = np.einsum("ij,ij->j", p_pp, p_pp)  # Σ_i p_i ⊙ p_i
+    out = np.empty(6)
+    # C^p2pl: Σ (p×n)⊙(p×n) and Σ n⊙n; C^p2p: (11ᵀ − I) Σ p⊙p and Σ 1 (linear, so summed first)
+    out[:3] = np.einsum("ij,ij->j", pxn, pxn) + (sq_pp.sum() - sq_pp)
+    out[3:] = np.einsum("ij,ij->j", n_pl, n_pl) + float(len(p_pp))
+    return out
+
+
+def score_from_diagonal(diagonal: ArrayLike) -> FloatArray:
+    """The paper's normalisation (eqs. 2–3) of a diagonal ``C^tot`` (6,): each 3-block divided by
+    its largest entry, giving ``[c^θ; c^t]`` in [0, 1]^6. A block that is all zero (no constraint
+    at all on rotation, or on translation, e.g. no correspondences) maps to zeros instead of 0/0,
+    so "nothing constrained" reads as fully degenerate."""
+    C = np.asarray(diagonal, dtype=np.float64)
+    if C.shape != (6,):
+        raise ValueError(f"diagonal must have shape (6,), got {C.shape}")
+    if not np.isfinite(C).all() or (C < 0).any():
+        raise ValueError("diagonal must be finite and non-negative")
+    blocks = C.reshape(2, 3)
+    norm_inf = blocks.max(axis=1, keepdims=True)  # ‖C^θ‖∞, ‖C^t‖∞ (entries are ≥ 0)
+    out = np.divide(blocks, norm_inf, out=np.zeros_like(blocks), where=norm_inf > 0)
+    return out.reshape(6)
+
+
+def constrainability_score(
+    plane_points: ArrayLike, plane_normals: ArrayLike, point_points: ArrayLike
+) -> FloatArray:
+    """The constrainability score ``c = [c^θ; c^t]`` (6,) in [0, 1], float64, exactly as eqs. 2–3
+    of the paper: ``C^tot`` from ``constrainability_diagonal`` with each of its rotation and
+    translation blocks divided by the block's ∞-norm, rotation about x, y, z first, then
+    translation along x, y, z. Inputs as ``constrainability_diagonal`` (sensor frame, metres).
+    Zero correspondences (N = M = 0) give zeros(6); an all-zero block gives zeros for that block.
+    """
+    return score_from_diagonal(constrainability_diagonal(plane_points, plane_normals, point_points))
+
+
+def normal_matrix(
+    plane_points: ArrayLike, plane_normals: ArrayLike, point_points: ArrayLike
+) -> FloatArray:
+    """The Gauss-Newton normal matrix ``H = Σ J_iᵀ J_i`` (6, 6) of eq. 1, float64, built from the
+    stacked Jacobians ``J_i^p2pl = n_iᵀ[−[p_i]×, I3]`` (1×6) and ``J_i^p2p = [−[p_i]×, I3]`` (3×6)
+    of the correspondences (inputs as ``constrainability_diagonal``), rows/columns ordered
+    [θx θy θz tx ty tz]. The full matrix the paper avoids; used as the eigenvalue baseline and to
+    check that its diagonal is the score's ``C^tot``."""
+    p_pl, n_pl, p_pp = _check_inputs(plane_points, plane_normals, point_points)
+    # n_iᵀ(−[p_i]×) = (p_i × n_i)ᵀ, so each point-to-plane row is [(p × n)ᵀ, n_iᵀ]
+    j_pl = np.concatenate([np.cross(p_pl, n_pl), n_pl], axis=1)  # (N, 6)
+    j_pp = np.zeros((len(p_pp), 3, 6))  # (M, 3, 6): [−[p]×, I3]
+    x, y, z = p_pp[:, 0], p_pp[:, 1], p_pp[:, 2]
+    # −[p]× = [[0, z, −y], [−z, 0, x], [y, −x, 0]]
+    j_pp[:, 0, 1], j_pp[:, 0, 2] = z, -y
+    j_pp[:, 1, 0], j_pp[:, 1, 2] = -z, x
+    j_pp[:, 2, 0], j_pp[:, 2, 1] = y, -x
+    j_pp[:, [0, 1, 2], [3, 4, 5]] = 1.0
+    return np.einsum("ni,nj->ij", j_pl, j_pl) + np.einsum("nki,nkj->ij", j_pp, j_pp)
+
+
+def hessian_eigenvalues(
+    plane_points: ArrayLike, plane_normals: ArrayLike, point_points: ArrayLike
+) -> FloatArray:
+    """Eigenvalues (6,) of ``H = JᵀJ`` in ascending order, float64 (mixed units: m² for rotation,
+    counts for translation, so their scale is not comparable across axes). The paper's baseline
+    context ("raw eigenvalues of H"); a near-zero smallest eigenvalue marks a degenerate scene."""
+    H = normal_matrix(plane_points, plane_normals, point_points)
+    return np.asarray(np.linalg.eigvalsh(H), dtype=np.float64)
+
+
+class ScoreInputs(NamedTuple):
+    """Correspondences split for the score, sensor frame: ``plane_points`` (N, 3) m with their
+    ``plane_normals`` (N, 3) unit, and ``point_points`` (M, 3) m. A tuple, so
+    ``constrainability_score(*inputs)`` works; ``score()`` is the same."""
+
+    plane_points: FloatArray
+    plane_normals: FloatArray
+    point_points: FloatArray
+
+    @property
+    def n_plane(self) -> int:
+        """Number of point-to-plane correspondences N."""
+        return len(self.plane_points)
+
+    @property
+    def n_point(self) -> int:
+        """Number of point-to-point correspondences M."""
+        return len(self.point_points)
+
+    @property
+    def n_matched(self) -> int:
+        """Scan points that found a map neighbour within the distance bound (N + M)."""
+        return self.n_plane + self.n_point
+
+    def score(self) -> FloatArray:
+        """``constrainability_score`` of these correspondences (6,)."""
+        return constrainability_score(*self)
+
+
+def correspondences_for_score(
+    points_sensor: ArrayLike,
+    map_points_world: ArrayLike,
+    map_normals_world: ArrayLike | None,
+    pose: ArrayLike,
+    max_distance_m: float,
+    kdtree: NearestNeighbourIndex | None = None,
+    *,
+    map_planar: ArrayLike | None = None,
+    source_is_edge: ArrayLike | None = None,
+    normal_tolerance: float = 1e-2,
+) -> ScoreInputs:
+    """Scan-to-map correspondences for the score, computed before ICP from the initial guess.
+
+    ``points_sensor`` (N, 3) m, the (downsampled) scan in the sensor frame, is moved into the map
+    frame by ``pose`` (4, 4, sensor → map, the initial guess); each point's nearest map point among
+    ``map_points_world`` (K, 3) is looked up in ``kdtree`` (built on ``map_points_world`` — pass
+    the pipeline's tree to avoid a rebuild; a ``cKDTree`` is built when ``None``; queries are
+    float64) and pairs farther than ``max_distance_m`` are dropped, as are non-finite scan points.
+    Split rule: a pair is point-to-plane when its map normal (``map_normals_world`` (K, 3)) is
+    reliable — finite, ``| |n| − 1 | ≤ normal_tolerance``, and ``map_planar[k]`` where that (K,)
+    bool flag array is given — otherwise point-to-point; ``map_normals_world=None`` makes every
+    pair point-to-point. With ``source_is_edge`` (N,) bool (feature labels of the scan points),
+    edge points always go to point-to-point and the other points follow the normal rule (a
+    planar point without a usable normal cannot be point-to-plane, so it falls back). Returned
+    points are the scan points in the SENSOR frame (the frame of the paper's p_i) and normals are
+    rotated into it (``Rᵀ n``) and renormalised to unit length.
+    """
+    p_s = np.asarray(points_sensor, dtype=np.float64)
+    if p_s.ndim == 1 and p_s.size == 0:
+        p_s = p_s.reshape(0, 3)
+    if p_s.ndim != 2 or p_s.shape[1] != 3:
+        raise ValueError(f"points_sensor must have shape (N, 3), got {p_s.shape}")
+    q_w = _as_points("map_points_world", map_points_world)
+    n_map = len(q_w)
+    n_w: FloatArray | None = None
+    if map_normals_world is not None:
+        n_w = np.asarray(map_normals_world, dtype=np.float64)
+        if n_w.shape != (n_map, 3):
+            raise ValueError(
+                f"map_normals_world must have shape ({n_map}, 3) like map_points_world, "
+                f"got {n_w.shape}"
+            )
+    planar: BoolArray | None = None
+    if map_planar is not None:
+        planar = np.asarray(map_planar, dtype=bool)
+        if planar.shape != (n_map,):
+            raise ValueError(f"map_planar must have shape ({n_map},), got {planar.shape}")
+    is_edge: BoolArray | None = None
+    if source_is_edge is not None:
+        is_edge = np.asarray(source_is_edge, dtype=bool)
+        if is_edge.shape != (len(p_s),):
+            raise ValueError(f"source_is_edge must have shape ({len(p_s)},), got {is_edge.shape}")
+    T = np.asarray(pose, dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise ValueError(f"pose must be a finite (4, 4) matrix, got shape {T.shape}")
+    if not (np.isfinite(max_distance_m) and max_distance_m > 0):
+        raise ValueError(f"max_distance_m must be a positive finite number, got {max_distance_m}")
+    if not normal_tolerance >= 0:
+        raise ValueError(f"normal_tolerance must be non-negative, got {normal_tolerance}")
+
+    empty = np.zeros((0, 3))
+    finite = np.isfinite(p_s).all(axis=1)
+    if n_map == 0 or not finite.any():
+        return ScoreInputs(empty, empty.copy(), empty.copy())
+    src_idx = np.flatnonzero(finite)
+    rot, trans = T[:3, :3], T[:3, 3]
+    p_w = np.ascontiguousarray(p_s[src_idx] @ rot.T + trans)
+
+    if kdtree is None:
+        kdtree = cKDTree(q_w)
+    elif getattr(kdtree, "n", n_map) != n_map:  # cKDTree and pykdtree both expose .n
+        raise ValueError(
+            f"kdtree holds {getattr(kdtree, 'n', None)} points but map_points_world has {n_map}"
+        )
+    dist, idx = kdtree.query(p_w, k=1, distance_upper_bound=float(max_distance_m))
+    dist = np.asarray(dist, dtype=np.float64).reshape(-1)
+    idx = np.asarray(idx).reshape(-1).astype(np.intp)
+    # a missing neighbour is (inf, K); the explicit bound also covers trees that ignore it
+    matched = np.isfinite(dist) & (dist <= max_distance_m) & (idx >= 0) & (idx < n_map)
+    src_idx, map_idx = src_idx[matched], idx[matched]
+
+    use_plane = np.zeros(len(map_idx), dtype=bool)
+    if n_w is not None:
+        n_pair = n_w[map_idx]
+        norm = np.linalg.norm(n_pair, axis=1)
+        with np.errstate(invalid="ignore"):  # NaN normals compare False, which is the intent
+            use_plane = np.isfinite(n_pair).all(axis=1) & (np.abs(norm - 1.0) <= normal_tolerance)
+        if planar is not None:
+            use_plane &= planar[map_idx]
+        if is_edge is not None:
+            use_plane &= ~is_edge[src_idx]
+    plane_pts = p_s[src_idx[use_plane]]
+    if n_w is not None and use_plane.any():
+        n_sel = n_pair[use_plane]
+        # rows: (Rᵀ n)ᵀ = nᵀ R; unit length so that each pair adds exactly 1 to Σ n⊙n
+        plane_nrm = (n_sel @ rot) / norm[use_plane, None]
+    else:
+        plane_nrm = empty.copy()
+    point_pts = p_s[src_idx[~use_plane]]
+    return ScoreInputs(plane_pts, plane_nrm, point_pts)

@@ -1,0 +1,352 @@
+"""The adaptive 3D localization front-end of the racing paper: a pipeline whose Table I
+parameters can change before every scan, localizing each scan against a prior map.
+
+One scan, in order (the stage each parameter acts on in brackets):
+
+1. preprocessing — drop non-finite points (counted), keep ranges in [min_range, ``max_range_m``];
+2. LOAM feature stage on the rings — edge points (curvature > ``edge_threshold``) and planar
+   points (curvature < ``planar_threshold``); the rest is discarded;
+3. de-skewing of the kept points to the sweep start with the constant-velocity motion of the last
+   scan (per-point times), then voxel downsampling (``voxel_size_m``; edges and planes
+   separately so the labels survive) → ``n_down`` points;
+4. online submap — the prior map cropped around the predicted pose with radius
+   ``max_range_m`` + margin, rebuilt when ``map_update_interval`` scans have passed AND the car
+   moved ``keyframe_spacing_m`` since the last rebuild (normals/covariances recomputed: real cost);
+5. constrainability score c from the correspondences at the initial guess (planar points →
+   point-to-plane, edge points → point-to-point) and the eigenvalues of H = JᵀJ;
+6. registration (``max_correspondence_distance_m`` = the local-map search radius,
+   ``max_iterations``) by point-to-plane ICP (default) / GICP / kiss-icp;
+7. stats: ρ (mean |point-to-plane residual| at the final pose), ``n_match`` (pairs within the
+   search radius), time, compute cost, health.
+
+The initial guess is the constant-velocity prediction from the last two estimates: in degenerate
+stretches, where the scan does not constrain the motion along the track, the estimate follows the
+guess, and a braking or accelerating car then drifts away from it — the failure mechanism the
+adaptive parameters must prevent by keeping more, or more distant, structure.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from kiss_icp.voxelization import voxel_down_sample
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from adaptive_slam.datasets.pointcloud import PointCloudScan
+from adaptive_slam.geometry import se3
+from adaptive_slam.lidar.constrainability import constrainability_score, normal_matrix
+from adaptive_slam.lidar.features import extract_features
+from adaptive_slam.lidar.prior_map import PriorMap
+from adaptive_slam.lidar.registration import RegistrationEngine, Submap, make_engine
+from adaptive_slam.pipeline import ParamSpec, StepResult, clamp_params
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+
+#: Table I parameters (+ max range and iterations): safe admissible range and action step size.
+PARAM_SPACE: tuple[ParamSpec, ...] = (
+    ParamSpec("voxel_size_m", 0.5, 4.0, 0.25),
+    # LOAM curvature is ~2·(column angle) at a 90° corner (≈1e-2 at 1024 columns) and
+    # ≈0.8·σ/range on flat ground (features.py measured the distributions)
+    ParamSpec("edge_threshold", 2e-3, 5e-2, 1e-3),
+    ParamSpec("planar_threshold", 2e-4, 5e-3, 2e-4),
+    ParamSpec("max_correspondence_distance_m", 0.5, 3.0, 0.1),
+    ParamSpec("map_update_interval", 1, 20, 1, integer=True),
+    ParamSpec("keyframe_spacing_m", 0.0, 40.0, 2.0),
+    ParamSpec("max_range_m", 20.0, 120.0, 5.0),
+    ParamSpec("max_iterations", 3, 30, 1, integer=True),
+)
+
+
+@dataclass
+class CostModel:
+    """Deterministic compute-cost model in model-milliseconds:
+    ``ms_per_point_iter · n_down · iterations + ms_per_map_point · submap points rebuilt +
+    ms_per_raw_point · raw points + ms_fixed``. Calibrated against wall time by
+    ``benchmarks/frontend_cost.py`` (coefficients and fit quality in BENCHMARKS.md)."""
+
+    ms_per_point_iter: float = 2.0e-4
+    ms_per_map_point: float = 6.0e-4
+    ms_per_raw_point: float = 3.0e-5
+    ms_fixed: float = 0.5
+
+    def __call__(self, n_raw: int, n_down: int, iterations: int, n_map_rebuilt: int) -> float:
+        return (
+            self.ms_per_point_iter * n_down * max(iterations, 1)
+            + self.ms_per_map_point * n_map_rebuilt
+            + self.ms_per_raw_point * n_raw
+            + self.ms_fixed
+        )
+
+
+@dataclass
+class FrontEndConfig:
+    """Settings of :class:`AdaptiveLocalizer` that are not adapted online.
+
+    ``params`` holds the initial values of the adaptable parameters (names of
+    :data:`PARAM_SPACE`; missing ones take the defaults below)."""
+
+    engine: str = "plane_icp"
+    params: dict[str, float] = field(default_factory=dict)
+    min_range_m: float = 2.0
+    submap_margin_m: float = 20.0
+    feature_half_window: int = 5
+    deskew: bool = True
+    n_low: int = 200
+    residual_jump_factor: float = 3.0
+    num_threads: int = 1
+    cost: CostModel = field(default_factory=CostModel)
+
+
+DEFAULT_PARAMS: dict[str, float] = {
+    "voxel_size_m": 1.5,
+    "edge_threshold": 5e-3,
+    "planar_threshold": 2e-3,
+    "max_correspondence_distance_m": 1.0,
+    "map_update_interval": 5,
+    "keyframe_spacing_m": 10.0,
+    "max_range_m": 60.0,
+    "max_iterations": 15,
+}
+
+
+class AdaptiveLocalizer:
+    """Localization against a :class:`PriorMap` with parameters settable before every scan;
+    implements the pipeline protocol. Poses are sensor → world (4×4) at the sweep start."""
+
+    score_dim = 6
+    pose_dim = 6
+
+    def __init__(
+        self,
+        prior_map: PriorMap,
+        initial_pose: FloatArray,
+        config: FrontEndConfig | None = None,
+        initial_velocity: FloatArray | None = None,
+    ) -> None:
+        self.config = config or FrontEndConfig()
+        values = {**DEFAULT_PARAMS, **self.config.params}
+        self._params, notes = clamp_params(PARAM_SPACE, values)
+        self.clamp_log: list[str] = list(notes)
+        self.map = prior_map
+        self.engine: RegistrationEngine = make_engine(self.config.engine, self.config.num_threads)
+        self.pose = np.asarray(initial_pose, dtype=np.float64).copy()
+        # last inter-scan motion (4×4, in the previous sensor frame); zero motion unless given
+        self.delta = np.eye(4) if initial_velocity is None else np.asarray(initial_velocity)
+        self._submap: Submap | None = None
+        self._submap_origin = np.full(3, np.inf)
+        self._since_update = 10**9
+        self._last_rho: float | None = None
+        self._rho_history: list[float] = []
+        self.counters = {
+            "n_scans": 0,
+            "n_nonfinite_points": 0,
+            "n_empty_scans": 0,
+            "n_map_updates": 0,
+            "n_unhealthy": 0,
+        }
+
+    # --- pipeline protocol ---------------------------------------------------------------------
+    @property
+    def param_space(self) -> tuple[ParamSpec, ...]:
+        """Names, safe ranges and step sizes of the adaptable parameters."""
+        return PARAM_SPACE
+
+    @property
+    def params(self) -> dict[str, float]:
+        """Current parameter values."""
+        return dict(self._params)
+
+    def set_params(self, **values: float) -> dict[str, float]:
+        """Set parameters, clamped to their safe ranges (out-of-range requests are logged);
+        returns the applied values."""
+        applied, notes = clamp_params(PARAM_SPACE, values)
+        self.clamp_log.extend(notes)
+        self._params.update(applied)
+        return applied
+
+    def step(self, scan: PointCloudScan) -> StepResult:
+        """Localize one scan; returns the pose and the stats record (see module docstring)."""
+        start = time.perf_counter()
+        p = self._params
+        self.counters["n_scans"] += 1
+        prediction = self.pose @ self.delta
+        source, is_edge, n_raw = self._preprocess(scan)
+        stats: dict[str, Any] = {"n_raw": n_raw, "n_down": len(source)}
+        if len(source) < 6:
+            self.counters["n_empty_scans"] += 1
+            self.pose = prediction
+            stats.update(self._empty_stats(start))
+            return StepResult(self.pose.copy(), stats, skipped=True)
+        n_rebuilt = self._update_submap(prediction)
+        submap = self._submap
+        assert submap is not None
+        t_score = time.perf_counter()
+        plane_pts, plane_nrm, point_pts = self._score_correspondences(
+            source, is_edge, prediction, submap
+        )
+        c = constrainability_score(plane_pts, plane_nrm, point_pts)
+        eig = np.linalg.eigvalsh(normal_matrix(plane_pts, plane_nrm, point_pts))
+        score_ms = 1e3 * (time.perf_counter() - t_score)
+        res = self.engine.align(
+            source,
+            submap,
+            prediction,
+            p["max_correspondence_distance_m"],
+            int(p["max_iterations"]),
+        )
+        pose = res.pose
+        rho, n_match = self._residual(source, pose, submap)
+        iterations = res.iterations if res.iterations >= 0 else int(p["max_iterations"])
+        healthy, reason = self._health(n_match, res.converged, rho)
+        self.delta = se3.inverse(self.pose) @ pose
+        self.pose = pose
+        stats.update(
+            icp_time_ms=res.time_ms,
+            score_time_ms=score_ms,
+            compute_cost=self.config.cost(n_raw, len(source), iterations, n_rebuilt),
+            residual=rho,
+            n_match=n_match,
+            iterations=iterations,
+            converged=res.converged,
+            constrainability=c,
+            hessian_eigenvalues=eig,
+            healthy=healthy,
+            health=reason,
+            n_submap=len(submap),
+            map_updated=n_rebuilt > 0,
+            time_ms=1e3 * (time.perf_counter() - start),
+        )
+        return StepResult(pose.copy(), stats)
+
+    # --- stages ----------------------------------------------------------------------------------
+    def _preprocess(self, scan: PointCloudScan) -> tuple[FloatArray, NDArray[np.bool_], int]:
+        p = self._params
+        pts = scan.points
+        finite = np.asarray(np.isfinite(pts).all(axis=1), dtype=bool)
+        self.counters["n_nonfinite_points"] += int((~finite).sum())
+        finite_pts: FloatArray = np.where(finite[:, None], pts, 0.0)
+        rng = np.linalg.norm(finite_pts, axis=1)
+        keep = finite & (rng >= self.config.min_range_m) & (rng <= p["max_range_m"])
+        scan = scan.select(keep)
+        n_raw = len(scan)
+        if n_raw == 0:
+            return np.zeros((0, 3)), np.zeros(0, bool), 0
+        feats = extract_features(
+            scan,
+            edge_threshold=p["edge_threshold"],
+            planar_threshold=p["planar_threshold"],
+            half_window=self.config.feature_half_window,
+        )
+        pts = scan.points
+        if self.config.deskew and scan.times is not None:
+            pts = self._deskew(pts, scan.times)
+        edges = _voxel(pts[feats.edge_idx], p["voxel_size_m"])
+        planes = _voxel(pts[feats.planar_idx], p["voxel_size_m"])
+        source = np.concatenate([planes, edges])
+        is_edge = np.r_[np.zeros(len(planes), bool), np.ones(len(edges), bool)]
+        return source, is_edge, n_raw
+
+    def _deskew(self, pts: FloatArray, times: FloatArray) -> FloatArray:
+        """Move each point to the sweep-start frame with the constant-velocity motion of the last
+        scan: a point taken τ = t/T into the sweep was seen from pose Exp(τ·ξ) (ξ = log of the
+        last inter-scan motion, T its duration ≈ the sweep period)."""
+        span = float(times.max()) if len(times) else 0.0
+        if span <= 0.0 or np.allclose(self.delta, np.eye(4)):
+            return pts
+        period = span * (1.0 + 1.0 / max(len(np.unique(times)), 1))
+        tau = np.clip(times / period, 0.0, 1.0)[:, None]
+        rotvec = Rotation.from_matrix(self.delta[:3, :3]).as_rotvec()
+        rot = Rotation.from_rotvec(tau * rotvec)
+        return np.asarray(rot.apply(pts)) + tau * self.delta[:3, 3]
+
+    def _update_submap(self, prediction: FloatArray) -> int:
+        p = self._params
+        self._since_update += 1
+        moved = float(np.linalg.norm(prediction[:3, 3] - self._submap_origin))
+        due = self._since_update >= p["map_update_interval"] and moved >= p["keyframe_spacing_m"]
+        if self._submap is not None and not due:
+            return 0
+        radius = p["max_range_m"] + self.config.submap_margin_m
+        pts = self.map.crop(prediction[:2, 3], radius)
+        self._submap = Submap(pts, num_threads=self.config.num_threads)
+        self._submap_origin = prediction[:3, 3].copy()
+        self._since_update = 0
+        self.counters["n_map_updates"] += 1
+        return len(pts)
+
+    def _score_correspondences(
+        self, source: FloatArray, is_edge: NDArray[np.bool_], guess: FloatArray, submap: Submap
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Correspondences of the downsampled scan at the initial guess (before optimisation, as
+        the paper computes the score): planar points with a valid map normal → point-to-plane,
+        edge points → point-to-point; points and normals in the sensor frame."""
+        world = se3.transform_points(guess, source)
+        idx, dist = submap.nearest(world)
+        ok = (idx >= 0) & (dist <= self._params["max_correspondence_distance_m"])
+        normals = submap.normals[np.clip(idx, 0, None)]
+        valid_n = np.abs(np.linalg.norm(normals, axis=1) - 1.0) < 1e-3
+        plane = ok & ~is_edge & valid_n
+        point = ok & (is_edge | ~valid_n)
+        plane_nrm_sensor = normals[plane] @ guess[:3, :3]  # Rᵀ n, row-wise
+        return source[plane], plane_nrm_sensor, source[point]
+
+    def _residual(self, source: FloatArray, pose: FloatArray, submap: Submap) -> tuple[float, int]:
+        """ρ: mean absolute point-to-plane residual over the pairs within the search radius at
+        the final pose, and their number (n_match)."""
+        world = se3.transform_points(pose, source)
+        idx, dist = submap.nearest(world)
+        ok = (idx >= 0) & (dist <= self._params["max_correspondence_distance_m"])
+        if not ok.any():
+            return float("nan"), 0
+        diff = world[ok] - submap.points[idx[ok]]
+        r = np.abs(np.einsum("ij,ij->i", diff, submap.normals[idx[ok]]))
+        return float(r.mean()), int(ok.sum())
+
+    def _health(self, n_match: int, converged: bool, rho: float) -> tuple[bool, str]:
+        reasons = []
+        if n_match < self.config.n_low:
+            reasons.append("few_matches")
+        if not converged:
+            reasons.append("not_converged")
+        if not np.isfinite(rho):
+            reasons.append("no_residual")
+        elif self._rho_history:
+            ref = float(np.median(self._rho_history[-20:]))
+            if rho > self.config.residual_jump_factor * max(ref, 1e-3):
+                reasons.append("residual_jump")
+        if np.isfinite(rho):
+            self._rho_history.append(rho)
+        if reasons:
+            self.counters["n_unhealthy"] += 1
+        return not reasons, ",".join(reasons) or "ok"
+
+    def _empty_stats(self, start: float) -> dict[str, Any]:
+        return {
+            "icp_time_ms": 0.0,
+            "score_time_ms": 0.0,
+            "compute_cost": self.config.cost(0, 0, 0, 0),
+            "residual": float("nan"),
+            "n_match": 0,
+            "iterations": 0,
+            "converged": False,
+            "constrainability": np.zeros(6),
+            "hessian_eigenvalues": np.zeros(6),
+            "healthy": False,
+            "health": "empty_scan",
+            "n_submap": 0,
+            "map_updated": False,
+            "time_ms": 1e3 * (time.perf_counter() - start),
+        }
+
+
+def _voxel(points: FloatArray, voxel_m: float) -> FloatArray:
+    """kiss-icp's voxel downsampling (one point per voxel, the first one seen)."""
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    return voxel_down_sample(np.ascontiguousarray(points), float(voxel_m))

@@ -1,0 +1,20 @@
+# Static front-end configuration "initial_tuned": efficient, tuned on the start area of a walled
+# oval (the racing paper's static baseline). Coarse voxels, short range, a narrow search radius and
+# rare submap updates keep the compute low; in open stretches it keeps too little structure.
+engine: plane_icp
+params:
+  voxel_size_m: 3.0
+  edge_threshold: 0.005
+  planar_threshold: 0.002
+  max_correspondence_distance_m: 1.0
+  map_update_interval: 10
+  keyframe_spacing_m: 20.0
+  max_range_m: 40.0
+  max_iterations: 10
+min_range_m: 2.0
+submap_margin_m: 20.0
+feature_half_window: 5
+deskew: true
+n_low: 200
+residual_jump_factor: 3.0
+num_threads: 1
