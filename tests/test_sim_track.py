@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import pickle
 import time
 from pathlib import Path
 
@@ -55,7 +56,8 @@ def stadium(straight: float = 300.0, radius: float = 40.0, step: float = 2.0) ->
 
 def exact(model: LidarModel, **changes: float) -> LidarModel:
     """The model without noise and dropout (or with the given changes)."""
-    return dataclasses.replace(model, **{"range_noise_m": 0.0, "dropout": 0.0, **changes})
+    changes = {"range_noise_m": 0.0, "dropout": 0.0, **changes}
+    return dataclasses.replace(model, **changes)  # type: ignore[arg-type]
 
 
 @pytest.fixture(scope="module")
@@ -318,12 +320,18 @@ def test_motion_distortion_shifts_late_columns(flat_world: TrackWorld) -> None:
     dt_last = last / (model.n_columns * model.rate_hz)
     assert dt_last == pytest.approx(0.1, abs=1e-3)
     for column, expected in ((last, speed * dt_last), (0, 0.0)):
-        a = static.select(static.column == column)
-        b = moving.select(moving.column == column)
+        a = static.select(np.asarray(static.column) == column)
+        b = moving.select(np.asarray(moving.column) == column)
         assert a.ring is not None and b.ring is not None and b.times is not None
         common, ia, ib = np.intersect1d(a.ring, b.ring, return_indices=True)
         assert len(common) >= 40
-        d = b.points[ib] - a.points[ia]
+        # each point is in the sensor frame at its own firing time (un-deskewed): in that frame
+        # it equals the static point, and in the world it lies 50 m/s × t further along x
+        np.testing.assert_allclose(b.points[ib], a.points[ia], atol=1e-3)
+        world_b = np.einsum("ij,nj->ni", pose_at(np.array([b.times[0]]))[0][:3, :3], b.points[ib])
+        world_b += pose_at(np.array([b.times[0]]))[0][:3, 3]
+        world_a = a.points[ia] + pose_at(np.zeros(1))[0][:3, 3]
+        d = world_b - world_a
         np.testing.assert_allclose(d[:, 0], expected, atol=1e-3)  # ≈ 50 m/s × 0.1 s = 5 m
         np.testing.assert_allclose(d[:, 1:], 0.0, atol=1e-3)
         np.testing.assert_allclose(b.times, column / (model.n_columns * model.rate_hz))
@@ -363,7 +371,7 @@ def test_ray_directions_and_forward_sensor(world: TrackWorld) -> None:
 
 def test_sensor_pose_sits_above_ground(world: TrackWorld) -> None:
     s = np.array([10.0, 200.0, 400.0])
-    poses = world.sensor_pose(s, lateral_m=2.0, height_m=1.5)
+    poses = world.sensor_pose(s, 1.5, lateral_m=2.0)
     assert poses.shape == (3, 4, 4)
     for pose in poses:
         np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-12)
@@ -372,6 +380,18 @@ def test_sensor_pose_sits_above_ground(world: TrackWorld) -> None:
     np.testing.assert_allclose(poses[:, 2, 3] - ground, 1.5 * poses[:, 2, 2], atol=1e-9)
     f = world.pose_along(10.0, 20.0, t0=1.0, lateral_m=2.0, height_m=1.5)
     np.testing.assert_allclose(f(np.array([1.0, 10.5, 20.5])), poses)
+
+
+def test_world_pickles_without_its_scenes(world: TrackWorld) -> None:
+    clone = pickle.loads(pickle.dumps(world))
+    np.testing.assert_array_equal(clone.vertices, world.vertices)
+    pose = world.sensor_pose(70.0)
+    a = cast_scan(world.scene, exact(LidarModel.spinning64()), pose, np.random.default_rng(0))
+    b = cast_scan(clone.scene, exact(LidarModel.spinning64()), pose, np.random.default_rng(0))
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(
+        clone.ground_height([[10.0, 1.0]]), world.ground_height([[10.0, 1.0]])
+    )
 
 
 def test_scan_time(world: TrackWorld) -> None:

@@ -117,7 +117,11 @@ DEFAULT_PARAMS: dict[str, float] = {
 
 class AdaptiveLocalizer:
     """Localization against a :class:`PriorMap` with parameters settable before every scan;
-    implements the pipeline protocol. Poses are sensor → world (4×4) at the sweep start."""
+    implements the pipeline protocol. Poses are sensor → world (4×4) at the sweep start.
+
+    ``initial_pose`` is the pose of the first scan given to :meth:`step`; ``initial_velocity``
+    the motion over one scan period at that time (4×4, in the sensor frame), used to de-skew the
+    first scan and to predict the second."""
 
     score_dim = 6
     pose_dim = 6
@@ -175,7 +179,8 @@ class AdaptiveLocalizer:
         start = time.perf_counter()
         p = self._params
         self.counters["n_scans"] += 1
-        prediction = self.pose @ self.delta
+        # the initial pose is the first scan's own pose; afterwards constant velocity
+        prediction = self.pose if self.counters["n_scans"] == 1 else self.pose @ self.delta
         source, is_edge, n_raw = self._preprocess(scan)
         stats: dict[str, Any] = {"n_raw": n_raw, "n_down": len(source)}
         if len(source) < 6:
@@ -201,10 +206,15 @@ class AdaptiveLocalizer:
             int(p["max_iterations"]),
         )
         pose = res.pose
+        if not _is_rigid(pose):
+            # a singular system (too few or degenerate pairs) can return a non-rigid matrix:
+            # keep the prediction and report the scan as unhealthy
+            pose, res.converged = prediction, False
         rho, n_match = self._residual(source, pose, submap)
         iterations = res.iterations if res.iterations >= 0 else int(p["max_iterations"])
         healthy, reason = self._health(n_match, res.converged, rho)
-        self.delta = se3.inverse(self.pose) @ pose
+        if self.counters["n_scans"] > 1:  # the first scan keeps the given initial velocity
+            self.delta = se3.inverse(self.pose) @ pose
         self.pose = pose
         stats.update(
             icp_time_ms=res.time_ms,
@@ -343,6 +353,14 @@ class AdaptiveLocalizer:
             "map_updated": False,
             "time_ms": 1e3 * (time.perf_counter() - start),
         }
+
+
+def _is_rigid(pose: FloatArray) -> bool:
+    """Finite with an orthonormal, right-handed rotation block."""
+    if not np.isfinite(pose).all():
+        return False
+    rot = pose[:3, :3]
+    return bool(np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) and np.linalg.det(rot) > 0)
 
 
 def _voxel(points: FloatArray, voxel_m: float) -> FloatArray:

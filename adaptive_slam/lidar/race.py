@@ -51,7 +51,9 @@ class ScenarioConfig:
     sensor: str = "spinning64"
     motion_distortion: bool = True
     world: WorldConfig = field(default_factory=WorldConfig)
-    drive: DriveConfig = field(default_factory=DriveConfig)
+    # a test programme of target speeds in the paper's 45–120 mph (20–54 m/s) range, so the car
+    # brakes and accelerates on straights too (on the IMS oval grip alone never forces braking)
+    drive: DriveConfig = field(default_factory=lambda: DriveConfig(speed_changes_per_lap=6))
     survey: SurveyConfig = field(default_factory=SurveyConfig)
     fail_threshold_m: float = 3.0
 
@@ -132,7 +134,7 @@ class RaceScenario:
         """Ground-truth drive of ``laps`` laps (speed jitter by seed)."""
         cfg = DriveConfig(**{**asdict(self.config.drive), "laps": laps})
         return simulate_drive(
-            self.path_xy(), cfg, np.random.default_rng(seed), height_fn=self.world.ground_height
+            self.path_xy(), cfg, np.random.default_rng(seed), height_fn=self.world.smooth_height
         )
 
 
@@ -262,8 +264,9 @@ def _initial_localizer(
     """A localizer at the ground-truth pose of sample ``i`` with the ground-truth motion of the
     previous sampling interval as its constant-velocity prior (initialisation only)."""
     pose = drive.poses[i]
-    prev = drive.pose_at(np.array([drive.times[i] - (drive.times[1] - drive.times[0])]))[0]
-    delta = se3.between(prev, pose)
+    dt = float(drive.times[1] - drive.times[0])
+    nxt = drive.pose_at(np.array([drive.times[i] + dt]))[0]
+    delta = se3.between(pose, nxt)  # the current motion over one scan period
     cfg = frontend if params is None else replace(frontend, params=params)
     return AdaptiveLocalizer(prior, pose, cfg, initial_velocity=delta)
 

@@ -60,3 +60,33 @@ __all__ += [
     "speed_profile",
     "write_imu_csv",
 ]
+
+# the race-track world (TUMFTM layouts, seeded scenery) and the simulated 3D LiDAR
+from adaptive_slam.sim.lidar3d import LidarModel, cast_scan  # noqa: E402
+from adaptive_slam.sim.track import (  # noqa: E402
+    LABELS,
+    SECTION_KINDS,
+    StructureDensity,
+    Track,
+    TrackWorld,
+    WorldConfig,
+    available_tracks,
+    read_raceline,
+    read_track,
+    resolve_track,
+)
+
+__all__ += [
+    "LABELS",
+    "SECTION_KINDS",
+    "LidarModel",
+    "StructureDensity",
+    "Track",
+    "TrackWorld",
+    "WorldConfig",
+    "available_tracks",
+    "cast_scan",
+    "read_raceline",
+    "read_track",
+    "resolve_track",
+]

@@ -5,8 +5,8 @@ noise, per-ray dropout, sweep rate); ``cast_scan`` casts one sweep into an Open3
 ``RaycastingScene`` (e.g. ``TrackWorld.scene``) with one ``cast_rays`` call and returns a
 ``PointCloudScan``. Columns fire one after the other over the sweep period, so with a moving
 sensor (``pose_at`` a function of time) each column's rays leave from the pose at its firing time
-and the points come back in the sensor frame at the sweep start, un-deskewed, as a real driver
-delivers them (the motion distortion a LiDAR front-end has to undo). Sensor frame: x forward,
+and each point comes back in the sensor frame at its firing time, un-deskewed, as a real driver
+delivers them (the motion distortion a LiDAR front-end has to undo with the per-point times). Sensor frame: x forward,
 y left, z up; distances in metres, angles in degrees in the model and radians in arrays.
 """
 
@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.errors import ConfigError
+from adaptive_slam.geometry import se3
 
 FloatArray = NDArray[np.float64]
 
@@ -136,9 +137,6 @@ class _RayTable:
 
     directions: FloatArray  # (C, R, 3) sensor frame
     directions32: NDArray[np.float32]  # the same in float32, for the ray buffer
-    horizontal: FloatArray  # (C, 3) unit azimuth vectors of the columns
-    cos_el: FloatArray  # (R,)
-    sin_el: FloatArray  # (R,)
     ring: NDArray[np.int32]  # (C·R,)
     column: NDArray[np.int32]  # (C·R,)
     column_dt: FloatArray  # (C,)
@@ -154,11 +152,9 @@ def _ray_table(model: LidarModel) -> _RayTable:
     ring = np.tile(np.arange(model.n_rings, dtype=np.int32), model.n_columns)
     column = np.repeat(np.arange(model.n_columns, dtype=np.int32), model.n_rings)
     directions32 = directions.astype(np.float32)
-    for a in (directions, directions32, horizontal, ring, column):
+    for a in (directions, directions32, ring, column):
         a.setflags(write=False)
-    return _RayTable(
-        directions, directions32, horizontal, cos_el, sin_el, ring, column, model.column_times()
-    )
+    return _RayTable(directions, directions32, ring, column, model.column_times())
 
 
 def _sensor_poses(pose_at: PoseSource, times: FloatArray, motion_distortion: bool) -> FloatArray:
@@ -194,8 +190,9 @@ def cast_scan(
     ``pose_at`` is the sensor pose (a 4×4 world-from-sensor matrix) for a static sensor, or a
     function of absolute times (K,) in seconds returning poses (K, 4, 4). Column j fires at
     ``stamp + j / (n_columns · rate_hz)``; with ``motion_distortion`` each column's rays leave
-    from the pose at that time and the points are expressed in the sensor frame at ``stamp``
-    (column 0's pose), not deskewed; without it every ray leaves from ``pose_at(stamp)``. Range
+    from the pose at that time and each point is expressed in the sensor frame at its own firing
+    time (as a driver delivers a sweep: motion-distorted, not de-skewed — the front-end de-skews
+    with ``times``); without it every ray leaves from ``pose_at(stamp)``. Range
     noise, dropout (from ``rng``) and the range limits are applied; rays without a hit are dropped.
     The scan carries ``points`` (N, 3) metres, ``times`` (N,) seconds since ``stamp`` (the
     column's firing time), ``ring`` and ``column`` (N,) int32, ``stamp`` and ``index``; points are
@@ -209,17 +206,15 @@ def cast_scan(
     rays = np.empty((n_col, n_ring, 6), dtype=np.float32)
     start = poses[0]
     moving = len(poses) > 1
-    if moving:
-        # One batched (R, 3) @ (3, 3) product per column, written straight into the ray buffer.
-        rot_t = np.swapaxes(poses[:, :3, :3], 1, 2).astype(np.float32)
-        np.matmul(tab.directions32, rot_t, out=rays[..., 3:])
-        rays[..., :3] = poses[:, None, :3, 3]
-    else:
-        flat = rays.reshape(-1, 6)
-        np.matmul(
-            tab.directions32.reshape(-1, 3), start[:3, :3].T.astype(np.float32), out=flat[:, 3:]
-        )
-        rays[..., :3] = start[:3, 3]
+    # World directions: one (R, 3) @ (3, 3) product per column, written straight into the float32
+    # ray buffer. Products this small run single-threaded in BLAS; one large product (all rays at
+    # once) would wake OpenBLAS threads, which keep spinning afterwards and steal the cores that
+    # Open3D casts on (it made static scans ~40 % slower on two cores).
+    rot_t = np.swapaxes(poses[:, :3, :3], 1, 2).astype(np.float32)
+    if not moving:
+        rot_t = np.broadcast_to(rot_t, (n_col, 3, 3))
+    np.matmul(tab.directions32, rot_t, out=rays[..., 3:])
+    rays[..., :3] = poses[:, None, :3, 3]
     t_hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))["t_hit"].numpy()
     idx = np.flatnonzero(np.isfinite(t_hit))
     if model.dropout > 0.0:
@@ -230,14 +225,10 @@ def cast_scan(
     in_range = (r >= model.min_range_m) & (r <= model.max_range_m)
     idx, r = idx[in_range], r[in_range]
     col = np.take(tab.column, idx)
-    if moving:
-        # World point relative to the start position, o_c − o_0 + r · d_world (float32 directions
-        # are exact to ~1e-5 m at 200 m), then rotated into the start frame: p0 = R0ᵀ p.
-        d_world = np.take(rays.reshape(-1, 6)[:, 3:], idx, axis=0)
-        offset = np.take(poses[:, :3, 3] - start[:3, 3], col, axis=0)
-        points = (offset + r[:, None] * d_world) @ start[:3, :3]
-    else:
-        points = r[:, None] * np.take(tab.directions.reshape(-1, 3), idx, axis=0)
+    # Each point in the sensor frame at its own firing time, as a driver delivers it: with a
+    # moving sensor the sweep is motion-distorted (its columns come from different poses) and the
+    # per-point ``times`` are what a de-skewing front-end needs.
+    points = r[:, None] * np.take(tab.directions.reshape(-1, 3), idx, axis=0)
     return PointCloudScan(
         points=points,
         stamp=float(stamp),

@@ -384,55 +384,50 @@ def _mixed_density() -> StructureDensity:
 class WorldConfig:
     """Parameters of a ``TrackWorld`` (lengths in metres, probabilities in [0, 1]).
 
-    Sections: the loop is cut into ``round(length / section_length_m)`` equal sections whose kind
-    is drawn with probabilities ``p_walled`` / ``p_open`` / ``p_mixed`` (normalised), or taken
-    from ``sections`` (cycled) when given. Walls: concrete barriers ``wall_height_m`` high and
-    ``wall_thickness_m`` thick, their track-side face ``wall_gap_min_m``–``wall_gap_max_m``
-    beyond the track edge (drawn per section and side); a walled section has a catch fence (poles
-    ``fence_pole_diameter_m`` wide, ``fence_height_m`` tall, every ``fence_pole_spacing_m``) just
-    behind its outer wall with probability ``catch_fence_prob`` (the outer side is the outside of
-    the loop). Scenery: ``walled_density`` / ``open_density`` / ``mixed_density`` per section kind;
-    behind a wall structures stand within ``near_band_m`` of it; on an open side nothing stands
-    within a clear distance drawn in ``open_clear_min_m``–``open_clear_max_m`` of the track edge,
-    and structures lie in the ``far_band_m`` beyond that. Ground: it extends ``runoff_width_m``
-    beyond each track edge (clipped to ``inner_clip_fraction`` of the curvature radius on the
-    inside of bends), on a grid of ``ground_resolution_m`` along and across; its height is a sum of
-    ``ground_components`` seeded sinusoids of wavelengths 0.7–1.4 × ``ground_wavelength_m``, each
-    of amplitude ``ground_undulation_m / sqrt(ground_components)`` (so the sum has the spread of
-    one sinusoid of amplitude ``ground_undulation_m``), plus a Gaussian z perturbation of standard
-    deviation ``ground_roughness_m`` per vertex. ``structure_jitter_m`` is the per-lap standard
-    deviation of structure positions in ``TrackWorld.perturbed``.
+    The loop is cut into ``round(length / section_length_m)`` equal sections whose kind is drawn
+    with probabilities ``p_walled`` / ``p_open`` / ``p_mixed`` (normalised), or taken from
+    ``sections`` (cycled) when given. A walled section has barriers on both sides and, with
+    probability ``catch_fence_prob``, a catch fence behind the outer one (the outside of the
+    loop); a mixed section has one barrier (side drawn) and maybe a fence behind it; an open side
+    has nothing within its clear distance (drawn in ``open_clear_min_m``–``open_clear_max_m``
+    from the track edge). Scenery keeps the clearance of whichever part of the track it is
+    nearest to. The ground height is a sum of ``ground_components`` seeded sinusoids (wavelengths
+    0.7–1.4 × ``ground_wavelength_m``, each of amplitude ``ground_undulation_m /
+    sqrt(ground_components)``, so the sum spreads like one sinusoid of amplitude
+    ``ground_undulation_m``) plus Gaussian per-vertex roughness; the run-off is clipped to
+    ``inner_clip_fraction`` of the curvature radius on the inside of bends so the grid does not
+    fold. Call ``validate`` (``TrackWorld.build`` does) to check the values.
     """
 
-    seed: int = 0
-    section_length_m: float = 250.0
-    p_walled: float = 0.4
-    p_open: float = 0.35
-    p_mixed: float = 0.25
-    sections: list[str] | None = None
-    wall_height_m: float = 1.0
-    wall_thickness_m: float = 0.5
-    wall_gap_min_m: float = 0.0
-    wall_gap_max_m: float = 3.0
-    catch_fence_prob: float = 0.7
-    fence_height_m: float = 4.0
-    fence_pole_spacing_m: float = 4.0
-    fence_pole_diameter_m: float = 0.1
-    near_band_m: float = 30.0
-    open_clear_min_m: float = 40.0
-    open_clear_max_m: float = 80.0
-    far_band_m: float = 40.0
-    walled_density: StructureDensity = field(default_factory=_walled_density)
-    open_density: StructureDensity = field(default_factory=_open_density)
-    mixed_density: StructureDensity = field(default_factory=_mixed_density)
-    runoff_width_m: float = 100.0
-    inner_clip_fraction: float = 0.8
-    ground_resolution_m: float = 1.0
-    ground_undulation_m: float = 0.3
-    ground_wavelength_m: float = 100.0
-    ground_components: int = 4
-    ground_roughness_m: float = 0.005
-    structure_jitter_m: float = 0.05
+    seed: int = 0  # draws sections, walls, scenery, undulation and roughness
+    section_length_m: float = 250.0  # target section length along the centre line
+    p_walled: float = 0.4  # probability of a walled section
+    p_open: float = 0.35  # probability of an open section
+    p_mixed: float = 0.25  # probability of a section walled on one side only
+    sections: list[str] | None = None  # explicit kinds ("walled"/"open"/"mixed"), cycled
+    wall_height_m: float = 1.0  # concrete barrier height above the ground
+    wall_thickness_m: float = 0.5  # barrier thickness
+    wall_gap_min_m: float = 0.0  # track edge → barrier face, drawn per section and side …
+    wall_gap_max_m: float = 3.0  # … between these two
+    catch_fence_prob: float = 0.7  # probability of a catch fence behind a section's outer wall
+    fence_height_m: float = 4.0  # fence pole height above the ground
+    fence_pole_spacing_m: float = 4.0  # distance between fence poles along the track
+    fence_pole_diameter_m: float = 0.1  # fence pole width (square section)
+    near_band_m: float = 30.0  # behind a wall, scenery stands within this band (from 1 m behind)
+    open_clear_min_m: float = 40.0  # open side: track edge → first scenery, drawn per side …
+    open_clear_max_m: float = 80.0  # … between these two
+    far_band_m: float = 40.0  # open side: scenery stands within this band beyond the clear zone
+    walled_density: StructureDensity = field(default_factory=_walled_density)  # per 100 m
+    open_density: StructureDensity = field(default_factory=_open_density)  # per 100 m
+    mixed_density: StructureDensity = field(default_factory=_mixed_density)  # per 100 m
+    runoff_width_m: float = 100.0  # ground beyond each track edge (a LiDAR sees ground to here)
+    inner_clip_fraction: float = 0.8  # inside a bend, run-off ≤ this × curvature radius
+    ground_resolution_m: float = 1.0  # ground grid spacing along and across the track
+    ground_undulation_m: float = 0.3  # amplitude of the smooth undulation
+    ground_wavelength_m: float = 100.0  # mean wavelength of the undulation
+    ground_components: int = 4  # number of sinusoids of the undulation
+    ground_roughness_m: float = 0.005  # std of the random z offset of every ground vertex
+    structure_jitter_m: float = 0.05  # per-lap std of structure positions (``perturbed``)
 
     def validate(self) -> None:
         """Raise ``ConfigError`` naming the first invalid key and its value."""
@@ -1087,6 +1082,12 @@ class TrackWorld:
     def __post_init__(self) -> None:
         self._section_starts = np.array([s0 for s0, _, _ in self.sections])
 
+    def __getstate__(self) -> dict[str, Any]:
+        # Open3D scenes and meshes do not pickle; they are rebuilt on first use.
+        state = dict(self.__dict__)
+        state["_scene"] = state["_ground_scene"] = state["_mesh"] = None
+        return state
+
     @classmethod
     def build(cls, track: Track | str | Path, config: WorldConfig | None = None) -> TrackWorld:
         """Build the world around ``track`` (a ``Track``, a track name or a csv path).
@@ -1220,7 +1221,7 @@ class TrackWorld:
         return np.where(np.isfinite(t), top - t.astype(np.float64), np.nan)
 
     def sensor_pose(
-        self, s: ArrayLike, lateral_m: ArrayLike = 0.0, height_m: float = 1.2
+        self, s: ArrayLike, height_m: float = 1.2, lateral_m: ArrayLike = 0.0
     ) -> FloatArray:
         """Sensor poses (K, 4, 4) above the track at arc lengths ``s`` (K,) metres (scalar → 4×4).
 
@@ -1254,8 +1255,8 @@ class TrackWorld:
         s0: float,
         speed_mps: float,
         t0: float = 0.0,
-        lateral_m: float = 0.0,
         height_m: float = 1.2,
+        lateral_m: float = 0.0,
     ) -> Callable[[FloatArray], FloatArray]:
         """``pose_at(t)`` for ``cast_scan``: driving along the track at a constant speed.
 
@@ -1265,7 +1266,7 @@ class TrackWorld:
 
         def pose_at(t: FloatArray) -> FloatArray:
             s = s0 + speed_mps * (np.asarray(t, dtype=np.float64).reshape(-1) - t0)
-            return self.sensor_pose(s, lateral_m, height_m)
+            return self.sensor_pose(s, height_m, lateral_m)
 
         return pose_at
 

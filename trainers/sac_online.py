@@ -1,0 +1,647 @@
+"""Online SAC that learns while it deploys: the racing paper's adaptive LiDAR front-end controller.
+
+The racing paper (Sec. II, implementation details) trains SAC with automatic temperature tuning
+*during* deployment: at every scan the actor proposes an incremental parameter update (one env
+step per scan), the transition goes into a replay buffer, and "learning proceeds asynchronously at
+a slower optimization rate" (its updates run at 100 Hz against 10 Hz scans). Here the learner is
+either ``"inline"`` — after each scan, ``utd_ratio`` gradient steps on average (fractional credit
+accumulates), fully deterministic for a given seed — or ``"thread"`` — a background thread that
+updates continuously from the buffer and publishes the actor's weights to the acting copy every
+``publish_every`` gradient steps, which is how the paper deploys it but not bit-reproducible
+(the interleaving of the two threads decides which weights act on which scan and which transitions
+a batch can contain). A warm start mirrors the paper's 5 s standstill at 10 Hz: the first
+``warm_start_steps`` scans are processed with the zero action (parameters stay put) and only fill
+the buffer; no gradient step happens before ``warm_start_steps`` scans AND ``batch_size``
+transitions.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import InteractionType, set_interaction_type
+from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import RandomSampler
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import step_mdp
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from adaptive_slam.atomic import write_json
+from adaptive_slam.errors import ConfigError
+from adaptive_slam.modules import QCritic, SacActor, sac_actor_tdmodule, sac_qvalue_tdmodule
+
+from .checkpoint import (
+    atomic_dir,
+    capture_rng_state,
+    dump_replay_buffer,
+    load_replay_buffer,
+    load_state,
+    restore_rng_state,
+    save_state,
+)
+from .run_logger import RunLogger, env_last_info, step_row
+
+__all__ = ["OnlineSacTrainer", "SacConfig"]
+
+log = logging.getLogger(__name__)
+
+#: What a transition keeps in the replay buffer (SACLoss reads nothing else).
+TRANSITION_KEYS: tuple[Any, ...] = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
+
+
+@dataclass
+class SacConfig:
+    """Hyper-parameters of :class:`OnlineSacTrainer` (network sizes come from the env's specs).
+
+    Learning rates, discount ``gamma``, Polyak ``tau`` and the initial temperature ``init_alpha``
+    follow SAC's usual values; ``target_entropy`` is ``"auto"`` (−dim A) or a number (a numeric
+    string is accepted, for command lines). ``utd_ratio``: gradient steps per scan (the paper's
+    100 Hz updates vs 10 Hz scans → 10); ``learner``: ``"inline"`` (deterministic) or ``"thread"``
+    (asynchronous, see the module docstring), ``publish_every``: the thread learner's gradient
+    steps between weight copies to the acting actor. ``warm_start_steps`` zero-action scans first,
+    then ``random_steps`` uniformly random actions, then the policy. ``deterministic_eval``: act
+    with the policy's deterministic action (the squashed mean) during :meth:`OnlineSacTrainer.run`
+    too — a deployment that still learns but does not explore; :meth:`OnlineSacTrainer.evaluate`
+    is always deterministic. ``checkpoint_every`` scans (0: only at the end of ``run``; needs a
+    ``checkpoint_dir``). ``num_threads``: ``torch.set_num_threads`` (process-wide; ≤ 0 leaves it),
+    one by default so that runs are reproducible and leave cores to the SLAM. ``loss_function``:
+    the critic's regression loss (``"l2"`` as in SAC; TorchRL's default is ``"smooth_l1"``).
+    """
+
+    batch_size: int = 256
+    buffer_size: int = 100_000
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    alpha_lr: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.005
+    init_alpha: float = 1.0
+    target_entropy: float | str = "auto"
+    hidden: tuple[int, ...] = (256, 256)
+    utd_ratio: float = 10.0
+    learner: Literal["inline", "thread"] = "inline"
+    publish_every: int = 1
+    warm_start_steps: int = 50
+    random_steps: int = 0
+    deterministic_eval: bool = False
+    seed: int = 0
+    device: str = "cpu"
+    checkpoint_every: int = 0
+    num_threads: int = 1
+    loss_function: str = "l2"
+
+    def __post_init__(self) -> None:
+        if self.learner not in ("inline", "thread"):
+            raise ConfigError(f"sac.learner must be 'inline' or 'thread', got {self.learner!r}")
+        for name in ("batch_size", "buffer_size", "publish_every"):
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"sac.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("warm_start_steps", "random_steps", "checkpoint_every"):
+            if int(getattr(self, name)) < 0:
+                raise ConfigError(f"sac.{name} must be >= 0, got {getattr(self, name)}")
+        if self.utd_ratio < 0:
+            raise ConfigError(f"sac.utd_ratio must be >= 0, got {self.utd_ratio}")
+        if not 0.0 < self.tau <= 1.0:
+            raise ConfigError(f"sac.tau must be in (0, 1], got {self.tau}")
+        self.hidden = tuple(int(h) for h in self.hidden)
+
+    def target_entropy_value(self) -> float | str:
+        """``"auto"`` or the target entropy as a float."""
+        if isinstance(self.target_entropy, str) and self.target_entropy != "auto":
+            try:
+                return float(self.target_entropy)
+            except ValueError:
+                raise ConfigError(
+                    f"sac.target_entropy must be 'auto' or a number, got {self.target_entropy!r}"
+                ) from None
+        return self.target_entropy
+
+
+def _action_spec(env: EnvBase) -> Bounded:
+    spec = env.action_spec
+    if not isinstance(spec, Bounded):
+        raise ConfigError(
+            f"OnlineSacTrainer needs a Bounded 'action' spec, got {type(spec).__name__}"
+        )
+    return spec
+
+
+class OnlineSacTrainer:
+    """Online SAC on any env with an ``"observation"`` vector and a ``Bounded`` ``"action"``.
+
+    Networks: ``SacActor`` (``TanhNormal`` inside the action bounds) and two independently
+    initialised ``QCritic``s given to ``SACLoss`` as a list (clipped double-Q, target copies of
+    both, updated by ``SoftUpdate`` after every gradient step), all spectrally normalised. The
+    trained actor shares its parameters with the loss; the *acting* actor is a separate copy in
+    eval mode (so acting never advances the spectral-norm power iteration) that receives the
+    weights after each scan's updates (inline) or every ``publish_every`` steps (thread).
+    ``collect`` / ``update`` / ``evaluate`` are the loop's three phases and :meth:`run` chains them;
+    :meth:`save_checkpoint` / :meth:`load` make a run resumable. Constructing a trainer seeds
+    torch's global RNG and the env (``config.seed``) and sets torch's thread count.
+    """
+
+    def __init__(
+        self,
+        env: EnvBase,
+        config: SacConfig,
+        logger: RunLogger | None = None,
+        checkpoint_dir: Path | None = None,
+    ) -> None:
+        self.env = env
+        self.config = config
+        self.logger = logger
+        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+        if config.num_threads > 0:
+            torch.set_num_threads(config.num_threads)
+        torch.manual_seed(config.seed)
+        env.set_seed(config.seed)
+        self.device = torch.device(config.device)
+
+        spec = _action_spec(env).to(self.device)
+        self.action_spec = spec
+        obs_dim = int(env.observation_spec["observation"].shape[-1])
+        act_dim = int(spec.shape[-1])
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        hidden = tuple(config.hidden)
+        self.actor = sac_actor_tdmodule(SacActor(obs_dim, act_dim, hidden), spec).to(self.device)
+        qnets = [
+            sac_qvalue_tdmodule(QCritic(obs_dim, act_dim, hidden)).to(self.device)
+            for _ in range(2)
+        ]
+        self.loss = SACLoss(
+            self.actor,
+            qnets,
+            num_qvalue_nets=2,
+            loss_function=config.loss_function,
+            alpha_init=config.init_alpha,
+            action_spec=spec,
+            target_entropy=config.target_entropy_value(),
+        )
+        self.loss.make_value_estimator(gamma=config.gamma)
+        self.loss.to(self.device)
+        self.target_updater = SoftUpdate(self.loss, tau=config.tau)
+        self.acting_actor = copy.deepcopy(self.actor).eval()
+        self.acting_actor.requires_grad_(False)
+
+        self.actor_optim = torch.optim.Adam(
+            self.loss.actor_network_params.parameters(), lr=config.actor_lr
+        )
+        self.critic_optim = torch.optim.Adam(
+            self.loss.qvalue_network_params.parameters(), lr=config.critic_lr
+        )
+        self.alpha_optim = torch.optim.Adam([self.loss.log_alpha], lr=config.alpha_lr)
+
+        generator = torch.Generator().manual_seed(config.seed)
+        self.rb = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(config.buffer_size),
+            sampler=RandomSampler(),
+            batch_size=config.batch_size,
+            generator=generator,
+        )
+
+        # Counters (all saved in checkpoints).
+        self.total_steps = 0  # env steps (= scans) taken by the acting policy
+        self.grad_steps = 0
+        self.episodes = 0  # completed episodes
+        self.episode_steps = 0
+        self.episode_return = 0.0
+        self._credit = 0.0  # fractional gradient-step credit of the inline learner
+        self.learner_time_s = 0.0  # time inside gradient steps (for grad steps / s)
+        self.publishes = 0
+        self._td: TensorDictBase | None = None  # current observation; None: reset first
+
+        # Thread learner state. _learn_lock is held for a whole gradient step (checkpoints take
+        # it to see a consistent state); _buffer_lock guards the replay buffer; _acting_lock the
+        # acting actor's weights; _stats_lock the learner's reports to the main thread.
+        self._learn_lock = threading.RLock()
+        self._buffer_lock = threading.Lock()
+        self._acting_lock = threading.Lock()
+        self._stats_lock = threading.Lock()
+        self._pending_stats: list[dict[str, float]] = []
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._learner_error: BaseException | None = None
+
+    # --- acting ----------------------------------------------------------------------------------
+    @property
+    def phase(self) -> str:
+        """``"warm_start"`` (zero action), ``"random"`` or ``"policy"`` for the next scan."""
+        cfg = self.config
+        if self.total_steps < cfg.warm_start_steps:
+            return "warm_start"
+        if self.total_steps < cfg.warm_start_steps + cfg.random_steps:
+            return "random"
+        return "policy"
+
+    def policy(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
+        """The acting actor on ``td`` (writes ``"loc"``, ``"scale"``, ``"action"``): a sample
+        from the ``TanhNormal`` (torch's global RNG), or its deterministic action."""
+        mode = InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM
+        with torch.no_grad(), set_interaction_type(mode), self._acting_lock:
+            return self.acting_actor(td.to(self.device))
+
+    def act(self, td: TensorDictBase) -> TensorDictBase:
+        """Write the next scan's ``"action"`` into ``td`` following the schedule (:attr:`phase`):
+        zeros during the warm start, uniform-random actions, then the policy."""
+        phase = self.phase
+        if phase == "warm_start":
+            td.set("action", self.action_spec.zero())
+            return td
+        if phase == "random":
+            td.set("action", self.action_spec.rand())
+            return td
+        return self.policy(td, deterministic=self.config.deterministic_eval)
+
+    def _publish(self) -> None:
+        """Copy the trained actor's weights (and spectral-norm vectors) to the acting copy."""
+        with torch.no_grad(), self._acting_lock:
+            self.acting_actor.load_state_dict(self.actor.state_dict())
+        self.publishes += 1
+
+    # --- collect ---------------------------------------------------------------------------------
+    def _reset(self) -> TensorDictBase:
+        self.episode_steps = 0
+        self.episode_return = 0.0
+        return self.env.reset()
+
+    def collect(self, n_steps: int = 1) -> int:
+        """Take ``n_steps`` env steps with the acting policy, storing each transition and logging
+        it; an episode end is logged and the env reset before the next step. Returns the number of
+        episodes finished."""
+        finished = 0
+        for _ in range(n_steps):
+            if self._td is None:
+                self._td = self._reset()
+            phase = self.phase
+            td = self.env.step(self.act(self._td))
+            transition = td.select(*TRANSITION_KEYS).to("cpu")
+            with self._buffer_lock:
+                self.rb.add(transition)
+            self.total_steps += 1
+            self.episode_steps += 1
+            reward = float(td["next", "reward"].sum())
+            self.episode_return += reward
+            if self.logger is not None:
+                self.logger.log_step(
+                    step_row(
+                        env_last_info(self.env),
+                        step=self.total_steps,
+                        episode=self.episodes,
+                        episode_step=self.episode_steps,
+                        reward=reward,
+                        action=td["action"],
+                        phase=phase,
+                        grad_steps=self.grad_steps,
+                    )
+                )
+            if bool(td["next", "done"].any()):
+                if self.logger is not None:
+                    self.logger.log_episode(
+                        {"episode": self.episodes, "end_step": self.total_steps}
+                    )
+                self.episodes += 1
+                finished += 1
+                self._td = None
+            else:
+                self._td = step_mdp(td, keep_other=False)
+        return finished
+
+    # --- update ----------------------------------------------------------------------------------
+    def can_update(self) -> bool:
+        """Past the warm start and at least one batch of transitions in the buffer."""
+        return (
+            self.total_steps >= self.config.warm_start_steps
+            and len(self.rb) >= self.config.batch_size
+        )
+
+    def _grad_step(self) -> dict[str, float]:
+        t0 = time.perf_counter()
+        with self._buffer_lock:
+            batch = self.rb.sample()
+        batch = batch.to(self.device)
+        out = self.loss(batch)
+        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+        # One backward for the three losses: SACLoss detaches the critic inside the actor loss
+        # and the log-prob inside the temperature loss, so each gradient reaches only its own
+        # optimiser's parameters (the usual TorchRL SAC recipe, one optimiser per learning rate).
+        for optim in (self.actor_optim, self.critic_optim, self.alpha_optim):
+            optim.zero_grad(set_to_none=True)
+        total.backward()
+        for optim in (self.actor_optim, self.critic_optim, self.alpha_optim):
+            optim.step()
+        self.target_updater.step()
+        self.grad_steps += 1
+        self.learner_time_s += time.perf_counter() - t0
+        return {
+            key: float(out[key].detach())
+            for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
+        }
+
+    def update(self, n_grad_steps: int) -> dict[str, float]:
+        """``n_grad_steps`` gradient steps (batch sample, SAC loss, actor / critic / temperature
+        optimiser steps, Polyak target update each), then publish the weights to the acting actor.
+        Returns the mean of each loss statistic (empty when no step ran)."""
+        if n_grad_steps <= 0:
+            return {}
+        with self._learn_lock:
+            reports = [self._grad_step() for _ in range(n_grad_steps)]
+            self._publish()
+        return _mean_reports(reports)
+
+    def _update_row(self, stats: dict[str, float], n: int) -> dict[str, Any]:
+        rate = self.grad_steps / self.learner_time_s if self.learner_time_s > 0 else math.nan
+        return {
+            "step": self.total_steps,
+            "grad_steps": self.grad_steps,
+            "n_grad_steps": n,
+            "publishes": self.publishes,
+            "grad_steps_per_s": rate,
+            **stats,
+        }
+
+    # --- thread learner ----------------------------------------------------------------------------
+    def _learner_loop(self) -> None:
+        try:
+            every = self.config.publish_every
+            while not self._stop.is_set():
+                if not self.can_update():
+                    self._stop.wait(1e-3)
+                    continue
+                with self._learn_lock:
+                    stats = self._grad_step()
+                    if self.grad_steps % every == 0:
+                        self._publish()
+                with self._stats_lock:
+                    self._pending_stats.append(stats)
+        except BaseException as exc:  # surfaced in the main thread by _check_learner
+            self._learner_error = exc
+
+    def start_learner(self) -> None:
+        """Start the background learner thread (``learner="thread"``); idempotent."""
+        if self._thread is not None and self._thread.is_alive():
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._learner_loop, name="sac-learner", daemon=True)
+        self._thread.start()
+
+    def stop_learner(self) -> None:
+        """Stop and join the learner thread, then publish its latest weights."""
+        if self._thread is None:
+            return
+        self._stop.set()
+        self._thread.join()
+        self._thread = None
+        self._publish()
+        self._check_learner()
+
+    def _check_learner(self) -> None:
+        if self._learner_error is not None:
+            err, self._learner_error = self._learner_error, None
+            raise RuntimeError("the SAC learner thread failed") from err
+
+    def _drain_stats(self) -> tuple[dict[str, float], int]:
+        with self._stats_lock:
+            reports, self._pending_stats = self._pending_stats, []
+        return _mean_reports(reports), len(reports)
+
+    # --- loop ------------------------------------------------------------------------------------
+    def run(
+        self, total_steps: int, on_step: Callable[[int], None] | None = None
+    ) -> dict[str, Any]:
+        """Run until :attr:`total_steps` reaches ``total_steps`` (a global count, so a resumed
+        trainer continues where its checkpoint stopped): per scan, collect one step, then the
+        inline learner's ``utd_ratio`` gradient steps on average (or let the thread learner run),
+        checkpoint every ``checkpoint_every`` scans and once at the end. ``on_step(total_steps)``
+        is called after each scan (for a progress bar). Closes the logger with the summary, which
+        is returned."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        steps0, grad0, learner0 = self.total_steps, self.grad_steps, self.learner_time_s
+        threaded = cfg.learner == "thread"
+        if threaded:
+            self.start_learner()
+        try:
+            while self.total_steps < total_steps:
+                self._check_learner()
+                self.collect(1)
+                if threaded:
+                    stats, n = self._drain_stats()
+                    if n and self.logger is not None:
+                        self.logger.log_update(self._update_row(stats, n))
+                elif self.can_update():
+                    self._credit += cfg.utd_ratio
+                    n = int(self._credit)
+                    self._credit -= n
+                    stats = self.update(n)
+                    if n and self.logger is not None:
+                        self.logger.log_update(self._update_row(stats, n))
+                if (
+                    cfg.checkpoint_every
+                    and self.checkpoint_dir is not None
+                    and self.total_steps % cfg.checkpoint_every == 0
+                ):
+                    self.save_checkpoint(self.checkpoint_dir / f"step_{self.total_steps:07d}")
+                if on_step is not None:
+                    on_step(self.total_steps)
+        finally:
+            if threaded:
+                self.stop_learner()
+        if threaded and self.logger is not None:
+            stats, n = self._drain_stats()
+            if n:
+                self.logger.log_update(self._update_row(stats, n))
+        wall = time.perf_counter() - t0
+        if self.checkpoint_dir is not None:
+            self.save_checkpoint(self.checkpoint_dir / "last")
+        learner_s = self.learner_time_s - learner0
+        run_grad = self.grad_steps - grad0
+        summary: dict[str, Any] = {
+            "algorithm": "sac_online",
+            "learner": cfg.learner,
+            "total_steps": self.total_steps,
+            "run_steps": self.total_steps - steps0,
+            "grad_steps": self.grad_steps,
+            "run_grad_steps": run_grad,
+            "grad_steps_per_s": run_grad / learner_s if learner_s > 0 else math.nan,
+            "grad_steps_per_wall_s": run_grad / wall if wall > 0 else math.nan,
+            "env_steps_per_s": (self.total_steps - steps0) / wall if wall > 0 else math.nan,
+            "publishes": self.publishes,
+            "episodes_finished": self.episodes,
+            "alpha": float(self.loss.log_alpha.detach().exp()),
+            "run_wall_time_s": wall,
+            "env_params": self._env_state().get("pipeline_params"),
+        }
+        if self.logger is not None:
+            summary = self.logger.close(summary)
+        return summary
+
+    # --- evaluate --------------------------------------------------------------------------------
+    def evaluate(
+        self, n_steps: int, env: EnvBase | None = None, logger: RunLogger | None = None
+    ) -> dict[str, Any]:
+        """``n_steps`` steps with the acting actor's deterministic action, no storing, no
+        learning, from a fresh episode of ``env`` (default: the training env, whose current
+        episode is then abandoned: training resumes with a reset). Episode ends reset the env.
+        Steps are logged to ``logger`` when given. Returns reward and position-error statistics.
+        """
+        target = self.env if env is None else env
+        if env is None:
+            self._td = None
+        td = target.reset()
+        rewards: list[float] = []
+        errors: list[float] = []
+        episodes = 0
+        for i in range(n_steps):
+            td = target.step(self.policy(td, deterministic=True))
+            reward = float(td["next", "reward"].sum())
+            rewards.append(reward)
+            info = env_last_info(target)
+            err = info.get("position_error_m")
+            if err is not None and math.isfinite(float(err)):
+                errors.append(float(err))
+            if logger is not None:
+                logger.log_step(
+                    step_row(info, step=i + 1, episode=episodes, reward=reward, action=td["action"])
+                )
+            if bool(td["next", "done"].any()):
+                if logger is not None:
+                    logger.log_episode()
+                episodes += 1
+                td = target.reset()
+            else:
+                td = step_mdp(td, keep_other=False)
+        return {
+            "steps": n_steps,
+            "episodes_finished": episodes,
+            "mean_reward": float(np.mean(rewards)) if rewards else math.nan,
+            "return": float(np.sum(rewards)),
+            "mean_position_error_m": float(np.mean(errors)) if errors else math.nan,
+            "max_position_error_m": float(np.max(errors)) if errors else math.nan,
+        }
+
+    # --- checkpoints -----------------------------------------------------------------------------
+    def _env_state(self) -> dict[str, Any]:
+        """The env's controlled parameter values where it exposes them (ParamAdaptEnv: the
+        fractional values it accumulates, and the pipeline's applied ones)."""
+        base = getattr(self.env, "base_env", self.env)
+        out: dict[str, Any] = {}
+        theta = getattr(base, "_theta", None)
+        if isinstance(theta, dict):
+            out["theta"] = dict(theta)
+        pipeline = getattr(base, "pipeline", None)
+        if pipeline is not None and hasattr(pipeline, "params"):
+            out["pipeline_params"] = {k: float(v) for k, v in dict(pipeline.params).items()}
+        return out
+
+    def _restore_env_state(self, state: dict[str, Any]) -> None:
+        # ParamAdaptEnv applies its carried values to the fresh pipeline at its next reset
+        # (carry_params); the trainer resets before its next step, so setting them is enough.
+        base = getattr(self.env, "base_env", self.env)
+        theta = getattr(base, "_theta", None)
+        if isinstance(theta, dict) and "theta" in state:
+            theta.update({k: float(v) for k, v in state["theta"].items() if k in theta})
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything but the replay buffer: networks, targets, temperature, optimisers, counters,
+        RNG states and the env's parameter values."""
+        return {
+            "loss": self.loss.state_dict(),
+            "acting_actor": self.acting_actor.state_dict(),
+            "actor_optim": self.actor_optim.state_dict(),
+            "critic_optim": self.critic_optim.state_dict(),
+            "alpha_optim": self.alpha_optim.state_dict(),
+            "counters": {
+                "total_steps": self.total_steps,
+                "grad_steps": self.grad_steps,
+                "episodes": self.episodes,
+                "credit": self._credit,
+                "learner_time_s": self.learner_time_s,
+                "publishes": self.publishes,
+            },
+            "rng": capture_rng_state(),
+            "env": self._env_state(),
+            "config": asdict(self.config),
+            "last_observation": None if self._td is None else self._td.to("cpu").clone(),
+        }
+
+    def save_checkpoint(self, path: Path) -> Path:
+        """Write a resumable checkpoint directory at ``path`` atomically (temp dir, then rename):
+        ``state.pt`` (:meth:`state_dict`), ``replay_buffer/`` and ``meta.json``. The learner is
+        paused (its lock held) while saving, so the thread learner's state is consistent."""
+        path = Path(path)
+        with self._learn_lock, atomic_dir(path) as tmp:
+            save_state(tmp, self.state_dict())
+            with self._buffer_lock:
+                dump_replay_buffer(self.rb, tmp)
+                n_transitions = len(self.rb)
+            write_json(
+                tmp / "meta.json",
+                {
+                    "algorithm": "sac_online",
+                    "total_steps": self.total_steps,
+                    "grad_steps": self.grad_steps,
+                    "episodes": self.episodes,
+                    "transitions": n_transitions,
+                    "env": self._env_state(),
+                },
+            )
+        log.info("checkpoint %s (step %d)", path, self.total_steps)
+        return path
+
+    @classmethod
+    def load(
+        cls,
+        path: Path,
+        env: EnvBase,
+        config: SacConfig,
+        logger: RunLogger | None = None,
+        checkpoint_dir: Path | None = None,
+    ) -> OnlineSacTrainer:
+        """Rebuild a trainer on ``env`` and restore a checkpoint: networks, targets, temperature,
+        optimiser states, replay buffer (with its sampler's generator), counters, the env's
+        parameter values and, last, the RNG states — so the next sampled action and the next
+        update equal those the saved trainer would have produced. The env itself (SLAM state) is
+        not restorable: the resumed run starts a new episode (seeded ``seed + episodes``)."""
+        trainer = cls(env, config, logger, checkpoint_dir)
+        state = load_state(path)
+        trainer.loss.load_state_dict(state["loss"])
+        trainer.acting_actor.load_state_dict(state["acting_actor"])
+        trainer.actor_optim.load_state_dict(state["actor_optim"])
+        trainer.critic_optim.load_state_dict(state["critic_optim"])
+        trainer.alpha_optim.load_state_dict(state["alpha_optim"])
+        load_replay_buffer(trainer.rb, path)
+        counters = state["counters"]
+        trainer.total_steps = int(counters["total_steps"])
+        trainer.grad_steps = int(counters["grad_steps"])
+        trainer.episodes = int(counters["episodes"])
+        trainer._credit = float(counters["credit"])
+        trainer.learner_time_s = float(counters["learner_time_s"])
+        trainer.publishes = int(counters["publishes"])
+        trainer._restore_env_state(state.get("env", {}))
+        env.set_seed(config.seed + trainer.episodes)
+        restore_rng_state(state["rng"])
+        return trainer
+
+
+def _mean_reports(reports: list[dict[str, float]]) -> dict[str, float]:
+    if not reports:
+        return {}
+    return {key: float(np.mean([r[key] for r in reports])) for key in reports[0]}
