@@ -6,6 +6,9 @@ Sub-commands:
 - ``icp-ab``: the AGV paper's A/B scan-matching experiment on the simulated room.
 - ``localize``: simulate laps on a race track and localize them against its prior map with a
   static front-end configuration (``conf/localize.yaml``, ``conf/frontend/*.yaml``).
+- ``train``: a training or baseline run (``conf/config.yaml``); every further argument goes to the
+  Hydra app, e.g. ``adaptive-slam train env=race controller=sac`` or ``-m reward.w_res=0.5,1,2``.
+- ``summarize``: collect a multirun directory into one table (``summary.csv``).
 """
 
 from __future__ import annotations
@@ -235,6 +238,32 @@ def cmd_localize(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(argv: list[str]) -> int:
+    """Run the Hydra app of ``adaptive-slam train`` with ``argv`` as its command line."""
+    from adaptive_slam.trainers.hydra_app import train_main
+
+    saved = sys.argv
+    sys.argv = ["adaptive-slam train", *argv]
+    try:
+        train_main()
+    except SystemExit as exc:  # Hydra exits 1 on a config error, the app 2 on a run error
+        return exc.code if isinstance(exc.code, int) else 1
+    finally:
+        sys.argv = saved
+    return 0
+
+
+def cmd_summarize(args: argparse.Namespace) -> int:
+    """Write DIR/summary.csv (or --out) from a multirun directory and print the table."""
+    from adaptive_slam.trainers.summarize import format_table, summarize, write_rows
+
+    rows = summarize(args.dir)
+    path = write_rows(rows, args.out or Path(args.dir) / "summary.csv")
+    print(format_table(rows))
+    print(f"wrote {path} ({len(rows)} jobs)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``adaptive-slam`` command."""
     parser = argparse.ArgumentParser(prog="adaptive-slam", description=__doc__.split("\n")[0])
@@ -274,11 +303,24 @@ def build_parser() -> argparse.ArgumentParser:
         "overrides", nargs="*", help="Hydra overrides, e.g. frontend.params.voxel_size_m=2"
     )
     loc.set_defaults(func=cmd_localize)
+    # `train` is dispatched to Hydra before argparse (see main); listed here for --help only
+    sub.add_parser(
+        "train",
+        add_help=False,
+        help="train or run a baseline: Hydra overrides, e.g. env=race controller=sac; -m sweeps",
+    )
+    sm = sub.add_parser("summarize", help="collect a multirun directory into one table")
+    sm.add_argument("dir", help="a Hydra multirun directory (or any folder of job directories)")
+    sm.add_argument("--out", help="CSV path (default DIR/summary.csv)")
+    sm.set_defaults(func=cmd_summarize)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: parse, run, and turn the project's errors into a message and exit code 2."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "train":
+        return cmd_train(argv[1:])  # Hydra parses its own command line (-m, --cfg, key=value)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     args = build_parser().parse_args(argv)
     try:

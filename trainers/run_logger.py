@@ -145,10 +145,12 @@ def step_row(info: Mapping[str, Any], **counters: Any) -> dict[str, Any]:
     """One ``steps.csv`` row: the env's info with the trainer's ``counters`` (global ``step``,
     ``episode``, ``reward``, ``action``...) on top. The info's own ``step`` (the step within the
     episode) is kept as ``env_step`` rather than overwritten silently."""
-    row = dict(info)
-    if "step" in row and "step" in counters:
-        row["env_step"] = row.pop("step")
-    row.update(counters)
+    info = dict(info)
+    if "step" in info and "step" in counters:
+        info["env_step"] = info.pop("step")
+    # counters first: they are the columns a reader looks for, and they win over the info's keys
+    row = dict(counters)
+    row.update({k: v for k, v in info.items() if k not in counters})
     return row
 
 
@@ -166,7 +168,7 @@ def progress(total: int, description: str = "steps") -> Progress | None:
 
 
 class RunLogger:
-    """Writes one run's ``steps.csv``, ``episodes.csv``, ``updates.csv``, ``summary.json`` and plots.
+    """One run's ``steps.csv``, ``episodes.csv``, ``updates.csv``, ``summary.json`` and plots.
 
     :meth:`log_step` takes one row per environment step (nested dicts / arrays allowed, see
     :func:`flatten_row`); when it carries a raw ``gt_pose`` and no ``distance_m``, the distance
@@ -200,7 +202,7 @@ class RunLogger:
         self._distance = 0.0
         self._last_position: np.ndarray | None = None
         self._t0 = time.perf_counter()
-        self._closed = False
+        self._plotted_rows = -1
         self.summary: dict[str, Any] = {}
 
     # --- paths -----------------------------------------------------------------------------------
@@ -324,9 +326,10 @@ class RunLogger:
         summary.update(dict(summary_extra or {}))
         self.summary = _json_safe(summary)
         write_json(self.summary_path, self.summary)
-        if self.plots and not self._closed:
+        if self.plots and self._plotted_rows != len(self.steps):
+            # a second close (the caller adding labels) need not redraw unchanged figures
             self.write_plots()
-        self._closed = True
+            self._plotted_rows = len(self.steps)
         return self.summary
 
     def write_plots(self) -> list[Path]:

@@ -29,6 +29,7 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
+from adaptive_slam.modules import QCritic, SacActor, sac_actor_tdmodule, sac_qvalue_tdmodule
 from tensordict import TensorDictBase
 from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
@@ -39,7 +40,6 @@ from torchrl.objectives import SACLoss, SoftUpdate
 
 from adaptive_slam.atomic import write_json
 from adaptive_slam.errors import ConfigError
-from adaptive_slam.modules import QCritic, SacActor, sac_actor_tdmodule, sac_qvalue_tdmodule
 
 from .checkpoint import (
     atomic_dir,
@@ -183,8 +183,7 @@ class OnlineSacTrainer:
         hidden = tuple(config.hidden)
         self.actor = sac_actor_tdmodule(SacActor(obs_dim, act_dim, hidden), spec).to(self.device)
         qnets = [
-            sac_qvalue_tdmodule(QCritic(obs_dim, act_dim, hidden)).to(self.device)
-            for _ in range(2)
+            sac_qvalue_tdmodule(QCritic(obs_dim, act_dim, hidden)).to(self.device) for _ in range(2)
         ]
         self.loss = SACLoss(
             self.actor,
@@ -377,7 +376,7 @@ class OnlineSacTrainer:
             **stats,
         }
 
-    # --- thread learner ----------------------------------------------------------------------------
+    # --- thread learner ---------------------------------------------------------------------------
     def _learner_loop(self) -> None:
         try:
             every = self.config.publish_every
@@ -423,9 +422,7 @@ class OnlineSacTrainer:
         return _mean_reports(reports), len(reports)
 
     # --- loop ------------------------------------------------------------------------------------
-    def run(
-        self, total_steps: int, on_step: Callable[[int], None] | None = None
-    ) -> dict[str, Any]:
+    def run(self, total_steps: int, on_step: Callable[[int], None] | None = None) -> dict[str, Any]:
         """Run until :attr:`total_steps` reaches ``total_steps`` (a global count, so a resumed
         trainer continues where its checkpoint stopped): per scan, collect one step, then the
         inline learner's ``utd_ratio`` gradient steps on average (or let the thread learner run),

@@ -91,7 +91,7 @@ class FrontEndConfig:
     ``params`` holds the initial values of the adaptable parameters (names of
     :data:`PARAM_SPACE`; missing ones take the defaults below)."""
 
-    engine: str = "plane_icp"
+    engine: str = "gicp"
     params: dict[str, float] = field(default_factory=dict)
     min_range_m: float = 2.0
     submap_margin_m: float = 20.0
@@ -183,12 +183,14 @@ class AdaptiveLocalizer:
         prediction = self.pose if self.counters["n_scans"] == 1 else self.pose @ self.delta
         source, is_edge, n_raw = self._preprocess(scan)
         stats: dict[str, Any] = {"n_raw": n_raw, "n_down": len(source)}
-        if len(source) < 6:
+        n_rebuilt = self._update_submap(prediction)
+        if len(source) < 6 or self._submap is None or len(self._submap) < 6:
+            # nothing to register (an empty scan, or lost far outside the map): keep the
+            # prediction, count it and report it unhealthy
             self.counters["n_empty_scans"] += 1
             self.pose = prediction
             stats.update(self._empty_stats(start))
             return StepResult(self.pose.copy(), stats, skipped=True)
-        n_rebuilt = self._update_submap(prediction)
         submap = self._submap
         assert submap is not None
         t_score = time.perf_counter()
@@ -205,7 +207,7 @@ class AdaptiveLocalizer:
             p["max_correspondence_distance_m"],
             int(p["max_iterations"]),
         )
-        pose = res.pose
+        pose = _orthonormalized(res.pose)
         if not _is_rigid(pose):
             # a singular system (too few or degenerate pairs) can return a non-rigid matrix:
             # keep the prediction and report the scan as unhealthy
@@ -214,7 +216,7 @@ class AdaptiveLocalizer:
         iterations = res.iterations if res.iterations >= 0 else int(p["max_iterations"])
         healthy, reason = self._health(n_match, res.converged, rho)
         if self.counters["n_scans"] > 1:  # the first scan keeps the given initial velocity
-            self.delta = se3.inverse(self.pose) @ pose
+            self.delta = _orthonormalized(se3.inverse(self.pose) @ pose)
         self.pose = pose
         stats.update(
             icp_time_ms=res.time_ms,
@@ -353,6 +355,19 @@ class AdaptiveLocalizer:
             "map_updated": False,
             "time_ms": 1e3 * (time.perf_counter() - start),
         }
+
+
+def _orthonormalized(pose: FloatArray) -> FloatArray:
+    """The pose with its rotation block projected onto SO(3) (SVD), so that rounding in the
+    engines and in the chained products never accumulates into a non-rigid matrix."""
+    out = np.array(pose, dtype=np.float64)
+    if not np.isfinite(out).all():
+        return out
+    u, _, vt = np.linalg.svd(out[:3, :3])
+    if np.linalg.det(u @ vt) < 0:
+        return out  # a reflection: left for _is_rigid to reject
+    out[:3, :3] = u @ vt
+    return out
 
 
 def _is_rigid(pose: FloatArray) -> bool:

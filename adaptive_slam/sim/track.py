@@ -405,6 +405,7 @@ class WorldConfig:
     p_open: float = 0.35  # probability of an open section
     p_mixed: float = 0.25  # probability of a section walled on one side only
     sections: list[str] | None = None  # explicit kinds ("walled"/"open"/"mixed"), cycled
+    start_kind: str | None = "walled"  # kind of the first (start/finish) section when random
     wall_height_m: float = 1.0  # concrete barrier height above the ground
     wall_thickness_m: float = 0.5  # barrier thickness
     wall_gap_min_m: float = 0.0  # track edge → barrier face, drawn per section and side …
@@ -484,7 +485,12 @@ class WorldConfig:
                     raise ConfigError(
                         f"world.sections: unknown kind {kind!r}; expected one of {SECTION_KINDS}"
                     )
-        elif self.p_walled + self.p_open + self.p_mixed <= 0:
+        if self.start_kind is not None and self.start_kind not in SECTION_KINDS:
+            raise ConfigError(
+                f"world.start_kind: unknown kind {self.start_kind!r}; expected one of "
+                f"{SECTION_KINDS}"
+            )
+        if self.sections is None and self.p_walled + self.p_open + self.p_mixed <= 0:
             raise ConfigError("world.p_walled + p_open + p_mixed must be positive")
         for kind in SECTION_KINDS:
             density = getattr(self, f"{kind}_density")
@@ -698,6 +704,9 @@ class _LayoutBuilder:
             p = np.array([cfg.p_walled, cfg.p_open, cfg.p_mixed], dtype=float)
             picks = rng.choice(len(SECTION_KINDS), size=n_sec, p=p / p.sum())
             kinds = [SECTION_KINDS[int(k)] for k in picks]
+            if cfg.start_kind is not None:
+                # the start/finish straight: pit wall, grandstands — where a stack is tuned
+                kinds[0] = cfg.start_kind
         edges = np.linspace(0.0, track.length_m, n_sec + 1)
         outer = -1.0 if track.is_counter_clockwise else 1.0
         sections = [(float(edges[k]), float(edges[k + 1]), kind) for k, kind in enumerate(kinds)]

@@ -1,0 +1,21 @@
+# @package _global_
+# The racing paper's setting: laps of a simulated race track localized against the track's prior
+# map by the 3D LiDAR front-end, whose parameters the controller adapts (one action per scan).
+# Slow to start: the first run surveys the prior map (cached in map_cache). Brings reward=racing.
+defaults:
+  - /env/race_schema@env
+  - _self_
+  - override /reward: racing
+
+env:
+  _target_: adaptive_slam.envs.race.make_race_env
+  track: IMS                   # a name of ../shared/data/tracks (embedded: IMS) or a TUMFTM csv
+  frontend: initial_tuned      # the starting parameters: a file of conf/frontend/
+  reward: ${reward}
+  context: ${controller.context}
+  seed: ${seed}
+  laps: 1                      # laps per episode
+  scenario: null               # overrides of the race scenario (lidar.race.ScenarioConfig)
+  max_steps: null              # truncate episodes after this many scans
+  map_cache: null              # prior-map cache folder (null: $ADAPTIVE_SLAM_CACHE or ~/.cache)
+  pose_obs: increment

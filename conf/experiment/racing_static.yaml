@@ -1,0 +1,16 @@
+# @package _global_
+# The racing paper's static baseline: the same laps, reward and logs as experiment=racing_sac
+# with the front-end's initial parameters kept throughout.
+#   adaptive-slam train experiment=racing_static
+defaults:
+  - override /env: race
+  - override /reward: racing
+  - override /controller: static
+  - override /trainer: online
+
+env:
+  track: IMS
+  frontend: initial_tuned
+  laps: 1
+trainer:
+  total_steps: 6000

@@ -1,0 +1,216 @@
+"""Build one training run from the composed ``adaptive-slam train`` config.
+
+Each builder takes the sub-config it needs (``make_env(cfg.env)``, ``make_logger(cfg.logger,
+run_dir)``, ...) and instantiates its ``_target_`` with :func:`hydra.utils.instantiate`; nodes
+whose sizes or objects only exist at run time are ``_partial_`` and get them here (the trainer
+reads the network sizes from the env's specs). :func:`train` is the one function that takes the
+whole config: it wires env → logger → trainer and runs them. The two loops the ``trainer`` group
+selects are :func:`run_online` and :func:`run_ppo`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from adaptive_slam.errors import AdaptiveSlamError, ConfigError
+
+from .run_logger import RunLogger, progress
+from .schemas import check_keys
+
+if TYPE_CHECKING:
+    from torchrl.envs import EnvBase
+
+__all__ = [
+    "make_algorithm",
+    "make_env",
+    "make_logger",
+    "make_trainer",
+    "run_online",
+    "run_ppo",
+    "train",
+]
+
+#: A built run: call it to run the loop; returns the run's summary.
+Run = Callable[[], dict[str, Any]]
+
+
+def _instantiate(node: DictConfig, **kwargs: Any) -> Any:
+    # Resolve interpolations against the whole tree and turn the schema's enums back into the
+    # strings the library code expects, then hand plain containers to the _target_.
+    container = OmegaConf.to_container(node, resolve=True, enum_to_str=True)
+    try:
+        return instantiate(container, _convert_="all", **kwargs)
+    except InstantiationException as exc:
+        # the project's own errors already name the key or value: pass them on unwrapped
+        if isinstance(exc.__cause__, AdaptiveSlamError):
+            raise exc.__cause__ from None
+        raise
+
+
+def make_env(env_cfg: DictConfig) -> EnvBase:
+    """The environment of ``cfg.env`` (its reward and context are interpolated into it)."""
+    return _instantiate(env_cfg)
+
+
+def make_logger(logger_cfg: DictConfig, run_dir: Path) -> RunLogger:
+    """The run logger of ``cfg.logger``, writing into ``run_dir``."""
+    return _instantiate(logger_cfg)(run_dir=Path(run_dir))
+
+
+def make_algorithm(controller_cfg: DictConfig, *, seed: int, device: str) -> Any:
+    """The controller's hyper-parameter dataclass (``SacConfig``, ``PpoConfig``) with the run's
+    ``seed`` and ``device``, or ``None`` for a controller without one (``static``)."""
+    if controller_cfg.algorithm is None:
+        return None
+    return _instantiate(controller_cfg.algorithm, seed=seed, device=device)
+
+
+def make_trainer(
+    trainer_cfg: DictConfig,
+    controller_cfg: DictConfig,
+    env: EnvBase,
+    logger: RunLogger,
+    run_dir: Path,
+    *,
+    seed: int,
+    device: str,
+) -> Run:
+    """The loop of ``cfg.trainer`` (:func:`run_online` or :func:`run_ppo`, with its length and
+    checkpointing) bound to the env, the controller's algorithm, the logger and the run dir."""
+    loop = _instantiate(trainer_cfg)
+    algorithm = make_algorithm(controller_cfg, seed=seed, device=device)
+    return functools.partial(loop, env, algorithm, logger, Path(run_dir))
+
+
+@contextlib.contextmanager
+def _progress_bar(
+    total: int, enabled: bool, description: str
+) -> Iterator[Callable[[int], None] | None]:
+    """An ``on_step(count)`` callback that moves a progress bar to ``count``, or ``None`` when
+    disabled or stderr is not a terminal."""
+    bar = progress(total, description) if enabled else None
+    if bar is None:
+        yield None
+        return
+    task = bar.tasks[0].id
+    with bar:
+        yield lambda count: bar.update(task, completed=count)
+
+
+def run_online(
+    env: EnvBase,
+    algorithm: Any,
+    logger: RunLogger,
+    run_dir: Path,
+    *,
+    total_steps: int,
+    checkpoint_every: int,
+    resume: str | None,
+    num_threads: int,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """``trainer=online``: one action per scan for ``total_steps`` scans. With a ``SacConfig``
+    (controller=sac, eigen_context), :class:`~adaptive_slam.trainers.sac_online.OnlineSacTrainer`
+    learns while it acts, checkpointing into ``run_dir/checkpoints`` every ``checkpoint_every``
+    scans and at the end, or resuming from the checkpoint directory ``resume``; with ``None``
+    (controller=static) the pipeline keeps its parameters. Returns the run's summary."""
+    if algorithm is None:
+        if resume is not None:
+            raise ConfigError("trainer.resume: the static controller has no checkpoint to resume")
+        from .static import StaticController, run_controller
+
+        with _progress_bar(total_steps, progress, "scans") as on_step:
+            return run_controller(
+                env,
+                StaticController(env),
+                total_steps,
+                logger,
+                on_step=on_step,
+                summary_extra={"algorithm": "static"},
+            )
+    from .sac_online import OnlineSacTrainer, SacConfig
+
+    if not isinstance(algorithm, SacConfig):
+        raise ConfigError(
+            f"trainer=online runs controller=sac, eigen_context or static, not a "
+            f"{type(algorithm).__name__}: use trainer=ppo (experiment=multitask_ppo_2d)"
+        )
+    config = dataclasses.replace(
+        algorithm, checkpoint_every=checkpoint_every, num_threads=num_threads
+    )
+    checkpoint_dir = Path(run_dir) / "checkpoints"
+    if resume is not None:
+        trainer = OnlineSacTrainer.load(Path(resume), env, config, logger, checkpoint_dir)
+    else:
+        trainer = OnlineSacTrainer(env, config, logger, checkpoint_dir)
+    with _progress_bar(total_steps, progress, "scans") as on_step:
+        return trainer.run(total_steps, on_step=on_step)
+
+
+def run_ppo(
+    env: EnvBase,
+    algorithm: Any,
+    logger: RunLogger,
+    run_dir: Path,
+    *,
+    total_frames: int,
+    resume: str | None,
+    num_threads: int,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """``trainer=ppo``: :class:`~adaptive_slam.trainers.ppo.PpoTrainer` collects batches of
+    ``frames_per_batch`` frames and updates on them until ``total_frames`` (a global count: a run
+    resumed from the checkpoint directory ``resume`` continues up to it); the final checkpoint
+    goes to ``run_dir/checkpoints/last``. Returns the run's summary."""
+    from .ppo import PpoConfig, PpoTrainer
+
+    if not isinstance(algorithm, PpoConfig):
+        raise ConfigError(
+            f"trainer=ppo runs controller=ppo, not "
+            f"{'a static controller' if algorithm is None else type(algorithm).__name__}: "
+            f"use trainer=online"
+        )
+    config = dataclasses.replace(algorithm, num_threads=num_threads)
+    checkpoint_dir = Path(run_dir) / "checkpoints"
+    if resume is not None:
+        trainer = PpoTrainer.load(Path(resume), env, config, logger, checkpoint_dir)
+    else:
+        trainer = PpoTrainer(env, config, logger, checkpoint_dir)
+    with _progress_bar(total_frames, progress, "frames") as on_batch:
+        return trainer.run(total_frames, on_batch=on_batch)
+
+
+def train(
+    cfg: DictConfig, run_dir: Path, labels: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """One run of the composed config ``cfg``, everything written into ``run_dir``: builds the env,
+    the logger and the trainer, runs it and returns the summary (also in ``summary.json``), with
+    ``labels`` (e.g. the group choices) added to it."""
+    check_keys(cfg)
+    run_dir = Path(run_dir)
+    env = make_env(cfg.env)
+    try:
+        logger = make_logger(cfg.logger, run_dir)
+        run = make_trainer(
+            cfg.trainer,
+            cfg.controller,
+            env,
+            logger,
+            run_dir,
+            seed=int(cfg.seed),
+            device=str(cfg.device),
+        )
+        result = run()
+    finally:
+        env.close()
+    extra = {**dict(labels or {}), "controller": str(cfg.controller.name), "seed": int(cfg.seed)}
+    return logger.close({**result, **extra})

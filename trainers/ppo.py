@@ -1,0 +1,483 @@
+"""Multitask PPO on the shared temporal encoder: the keyframe and loop-trigger Bernoulli heads.
+
+The multitask LiDAR-inertial paper (Sec. III-D) trains two Bernoulli policies with separate value
+functions V^kf and V^lc on one shared encoder with PPO: γ = 0.99, λ = 0.95, clip 0.2, entropy
+weight 0.01, gradient clipping at 1.0, Adam at 3e-4 linearly annealed to zero, minibatch 32, 10
+epochs, Huber value loss, normalised advantages, and a joint objective J_kf + J_lc − λ_ent H.
+Here one ``ClipPPOLoss`` covers both branches: the actor's ``CompositeDistribution`` gives the
+joint ratio of the two heads, the critic writes ``state_value`` = [V_kf, V_lc] (..., 2) fitted to
+the per-branch rewards [r^kf, r^lc] by GAE, so the per-branch advantages [A_kf, A_lc] multiply the
+joint ratio and their sum is the paper's J_kf + J_lc.
+
+Recurrence: the encoder's LSTM state is carried through the rollout by the env (a
+``TransformedEnv`` with ``InitTracker`` and ``encoder_primer``), every stored transition holds the
+state that was used when acting, and the loss re-evaluates each step from its stored state with a
+gradient through that one step only — truncated BPTT of length 1, the common TorchRL recipe for
+LSTM policies (the stored states are those of the policy that collected the batch, so they go
+stale by the last epoch; the paper does not say how it trains through time). Minibatches are
+shuffled transitions. Collection is a manual loop (``step_and_maybe_reset``), not a TorchRL
+``Collector``: one env, batch 1, recurrent state and per-step logging are simpler that way.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from adaptive_slam.modules import (
+    BERNOULLI_ACTIONS,
+    BernoulliHeads,
+    SharedTemporalEncoder,
+    ValueHeads,
+    encoder_primer,
+    encoder_tdmodule,
+    ppo_actor_tdmodule,
+    ppo_value_tdmodule,
+)
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import InteractionType, set_composite_lp_aggregate, set_interaction_type
+from torchrl.envs import Compose, EnvBase, InitTracker, TransformedEnv
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from adaptive_slam.atomic import write_json
+from adaptive_slam.errors import ConfigError
+
+from .checkpoint import atomic_dir, capture_rng_state, load_state, restore_rng_state, save_state
+from .run_logger import RunLogger, env_last_info, step_row
+
+__all__ = ["PpoConfig", "PpoTrainer"]
+
+log = logging.getLogger(__name__)
+
+# Per-branch reward / done keys built for GAE from the env's reward_keyframe / reward_loop (GAE
+# needs one shape for reward, done and value: (..., 2)).
+REWARD_BRANCHES = "reward_branches"
+DONE_BRANCHES = "done_branches"
+TERMINATED_BRANCHES = "terminated_branches"
+
+OBS_KEYS = ("imu", "imu_mask", "context", "recurrent_state_h", "recurrent_state_c", "is_init")
+
+
+@dataclass
+class PpoConfig:
+    """Hyper-parameters of :class:`PpoTrainer` (the paper's values by default).
+
+    ``lr`` is Adam's initial learning rate, annealed linearly to zero over the optimiser steps of
+    the whole run (``run(total_frames)`` fixes their number). ``frames_per_batch`` is the rollout
+    length L (the paper leaves it open), ``epochs`` passes over each batch in shuffled minibatches
+    of ``minibatch_size`` transitions. ``loss_critic_type`` ``"smooth_l1"`` is the Huber loss;
+    ``normalize_advantage`` standardises each branch's advantages over the whole batch (not per
+    minibatch). ``d_model`` / ``n_heads`` size the shared encoder. ``bias_loss_coef`` weights an
+    MSE of the encoder's IMU-bias readout against a ``"bias_target"`` entry of the env; it must stay
+    0 on the 2D SLAM, whose motion tokens stand in for IMU samples and carry no bias to supervise
+    (the paper's bias head is trained by its own IMU loss). ``num_threads``: as ``SacConfig``.
+    """
+
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    clip_epsilon: float = 0.2
+    entropy_coef: float = 0.01
+    critic_coef: float = 1.0
+    max_grad_norm: float = 1.0
+    lr: float = 3e-4
+    minibatch_size: int = 32
+    epochs: int = 10
+    frames_per_batch: int = 256
+    loss_critic_type: str = "smooth_l1"
+    normalize_advantage: bool = True
+    d_model: int = 64
+    n_heads: int = 4
+    seed: int = 0
+    device: str = "cpu"
+    num_threads: int = 1
+    bias_loss_coef: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("minibatch_size", "epochs", "frames_per_batch", "d_model", "n_heads"):
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"ppo.{name} must be >= 1, got {getattr(self, name)}")
+        if self.d_model % self.n_heads:
+            raise ConfigError(
+                f"ppo.d_model ({self.d_model}) must be divisible by ppo.n_heads ({self.n_heads})"
+            )
+
+
+class PpoTrainer:
+    """PPO for an env with ``imu`` / ``imu_mask`` / ``context`` observations, Binary ``keyframe``
+    and ``loop`` actions and ``reward_keyframe`` / ``reward_loop`` entries (``KeyframeGateEnv``).
+
+    Pass the bare env: the trainer wraps it as ``TransformedEnv(env, InitTracker + encoder
+    primer)`` (:attr:`env`; the bare one is :attr:`base_env`). Sizes come from the env's specs.
+    Actor and critic share one ``SharedTemporalEncoder`` (both losses shape it). ``collect`` takes
+    ``frames_per_batch`` steps, carrying the env and the LSTM state across batches; ``update`` runs
+    GAE (per branch) and the epochs of clipped-PPO minibatch steps; :meth:`run` chains them.
+    """
+
+    def __init__(
+        self,
+        env: EnvBase,
+        config: PpoConfig,
+        logger: RunLogger | None = None,
+        checkpoint_dir: Path | None = None,
+    ) -> None:
+        self.config = config
+        self.logger = logger
+        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+        if config.num_threads > 0:
+            torch.set_num_threads(config.num_threads)
+        torch.manual_seed(config.seed)
+        self.device = torch.device(config.device)
+        self.base_env = env
+        missing = [k for k in ("imu", "context") if k not in env.observation_spec.keys()]
+        if missing:
+            raise ConfigError(f"PpoTrainer needs observations {missing} in the env's spec")
+        actions = set(env.full_action_spec.keys())
+        if not set(BERNOULLI_ACTIONS) <= actions:
+            raise ConfigError(
+                f"PpoTrainer needs actions {list(BERNOULLI_ACTIONS)}, the env has {sorted(actions)}"
+            )
+        imu_dim = int(env.observation_spec["imu"].shape[-1])
+        context_dim = int(env.observation_spec["context"].shape[-1])
+        self.encoder = SharedTemporalEncoder(
+            imu_dim, context_dim, d_model=config.d_model, n_heads=config.n_heads
+        )
+        self.heads = BernoulliHeads(self.encoder.policy_readout.out_features)
+        self.value_heads = ValueHeads(self.encoder.policy_readout.out_features)
+        self.encoder.to(self.device)
+        self.heads.to(self.device)
+        self.value_heads.to(self.device)
+        self.env = TransformedEnv(env, Compose(InitTracker(), encoder_primer(self.encoder)))
+        self.env.set_seed(config.seed)
+
+        # tensordict 0.14's default, forced: per-head log-probs that ClipPPOLoss sums itself.
+        with set_composite_lp_aggregate(False):
+            self.actor = ppo_actor_tdmodule(self.encoder, self.heads)
+            self.critic = ppo_value_tdmodule(self.encoder, self.value_heads)
+            self.loss = ClipPPOLoss(
+                self.actor,
+                self.critic,
+                clip_epsilon=config.clip_epsilon,
+                entropy_coeff=config.entropy_coef,
+                critic_coeff=config.critic_coef,
+                loss_critic_type=config.loss_critic_type,
+                # advantages are standardised once per batch in update(), as configured
+                normalize_advantage=False,
+            )
+        self.gae = GAE(
+            gamma=config.gamma,
+            lmbda=config.lmbda,
+            value_network=self.critic,
+            deactivate_vmap=True,  # nn.LSTM has no vmap batching rule
+        )
+        self.gae.set_keys(
+            reward=REWARD_BRANCHES, done=DONE_BRANCHES, terminated=TERMINATED_BRANCHES
+        )
+        self.bias_module = encoder_tdmodule(self.encoder, out_keys={"bias": "bias"})
+        # loss.parameters() de-duplicates the shared encoder's parameters
+        self.params = [p for p in self.loss.parameters() if p.requires_grad]
+        self.optim = torch.optim.Adam(self.params, lr=config.lr)
+        self.generator = torch.Generator().manual_seed(config.seed)
+
+        self.frames = 0
+        self.batches = 0
+        self.optim_steps = 0
+        self.anneal_steps: int | None = None  # optimiser steps over which lr goes to zero
+        self.episodes = 0
+        self.episode_steps = 0
+        self.episode_return = 0.0
+        self._td: TensorDictBase | None = None
+
+    # --- acting ----------------------------------------------------------------------------------
+    def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
+        """Sample (or, ``deterministic``, take the mode of) both Bernoulli actions on ``td``,
+        writing the encoder outputs, logits, ``("action", name)`` with log-probs, the next LSTM
+        state and the env's root ``keyframe`` / ``loop`` action keys."""
+        mode = InteractionType.MODE if deterministic else InteractionType.RANDOM
+        with torch.no_grad(), set_interaction_type(mode), set_composite_lp_aggregate(False):
+            td = self.actor(td.to(self.device))
+        for name in BERNOULLI_ACTIONS:
+            td.set(name, td.get(("action", name)))
+        return td
+
+    # --- collect ---------------------------------------------------------------------------------
+    def _reset(self) -> TensorDictBase:
+        self.episode_steps = 0
+        self.episode_return = 0.0
+        return self.env.reset()
+
+    def collect(self) -> TensorDictBase:
+        """``frames_per_batch`` env steps with the current policy; returns the stacked batch
+        (batch size (frames_per_batch,)) with the per-branch reward / done entries GAE reads.
+        Episode ends are logged and the env reset; the env and LSTM state carry over to the next
+        batch."""
+        steps = []
+        for _ in range(self.config.frames_per_batch):
+            if self._td is None:
+                self._td = self._reset()
+            td = self.act(self._td)
+            out, nxt = self.env.step_and_maybe_reset(td)
+            steps.append(
+                out.select(
+                    *OBS_KEYS,
+                    "action",
+                    ("next", "imu"),
+                    ("next", "imu_mask"),
+                    ("next", "context"),
+                    ("next", "recurrent_state_h"),
+                    ("next", "recurrent_state_c"),
+                    ("next", "is_init"),
+                    ("next", "reward"),
+                    ("next", "reward_keyframe"),
+                    ("next", "reward_loop"),
+                    ("next", "done"),
+                    ("next", "terminated"),
+                    ("next", "truncated"),
+                    strict=False,
+                ).clone()
+            )
+            self.frames += 1
+            self.episode_steps += 1
+            reward = float(out["next", "reward"].sum())
+            self.episode_return += reward
+            done = bool(out["next", "done"].any())
+            if self.logger is not None:
+                probs = {
+                    f"p_{name}": float(torch.sigmoid(out["params", name, "logits"]).reshape(-1)[0])
+                    for name in BERNOULLI_ACTIONS
+                }
+                self.logger.log_step(
+                    step_row(
+                        env_last_info(self.env),
+                        step=self.frames,
+                        episode=self.episodes,
+                        episode_step=self.episode_steps,
+                        reward=reward,
+                        **probs,
+                    )
+                )
+            if done:
+                if self.logger is not None:
+                    self.logger.log_episode({"episode": self.episodes, "end_step": self.frames})
+                self.episodes += 1
+                self.episode_steps = 0
+                self.episode_return = 0.0
+            self._td = nxt
+        batch = TensorDict.stack(steps).to(self.device)
+        nxt_td: TensorDictBase = batch.get("next")
+        nxt_td.set(
+            REWARD_BRANCHES,
+            torch.cat([nxt_td.get("reward_keyframe"), nxt_td.get("reward_loop")], dim=-1),
+        )
+        shape = (*batch.batch_size, 2)
+        nxt_td.set(DONE_BRANCHES, nxt_td.get("done").expand(shape).clone())
+        nxt_td.set(TERMINATED_BRANCHES, nxt_td.get("terminated").expand(shape).clone())
+        return batch
+
+    # --- update ----------------------------------------------------------------------------------
+    def _lr(self) -> float:
+        if self.anneal_steps is None or self.anneal_steps <= 0:
+            return self.config.lr
+        return self.config.lr * max(0.0, 1.0 - self.optim_steps / self.anneal_steps)
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        """GAE on the batch (per branch), advantage standardisation, then ``epochs`` passes of
+        shuffled minibatches: clipped-PPO loss, gradient clipping at ``max_grad_norm``, Adam with
+        the annealed learning rate. Returns mean loss statistics and the batch's returns."""
+        cfg = self.config
+        with torch.no_grad(), set_composite_lp_aggregate(False):
+            self.gae(batch)
+        adv = batch.get("advantage")
+        if cfg.normalize_advantage:
+            # per branch over the batch; a branch whose advantages are all equal becomes zeros
+            adv = (adv - adv.mean(0, keepdim=True)) / (adv.std(0, keepdim=True) + 1e-8)
+            batch.set("advantage", adv)
+        n = batch.batch_size[0]
+        reports: list[dict[str, float]] = []
+        for _ in range(cfg.epochs):
+            order = torch.randperm(n, generator=self.generator).to(self.device)
+            for start in range(0, n, cfg.minibatch_size):
+                reports.append(
+                    self._minibatch_step(batch[order[start : start + cfg.minibatch_size]])
+                )
+        self.batches += 1
+        stats = {k: float(np.mean([r[k] for r in reports])) for k in reports[0]}
+        nxt = batch.get("next")
+        stats.update(
+            {
+                "lr": self._lr(),
+                "optim_steps": self.optim_steps,
+                "batches": self.batches,
+                "frames": self.frames,
+                "reward": float(nxt.get("reward").mean()),
+                "reward_keyframe": float(nxt.get("reward_keyframe").mean()),
+                "reward_loop": float(nxt.get("reward_loop").mean()),
+                "value_target_keyframe": float(batch.get("value_target")[..., 0].mean()),
+                "value_target_loop": float(batch.get("value_target")[..., 1].mean()),
+                "keyframe_rate": float(batch.get(("action", "keyframe")).mean()),
+                "loop_rate": float(batch.get(("action", "loop")).mean()),
+            }
+        )
+        return stats
+
+    def _minibatch_step(self, mb: TensorDictBase) -> dict[str, float]:
+        cfg = self.config
+        lr = self._lr()
+        for group in self.optim.param_groups:
+            group["lr"] = lr
+        with set_composite_lp_aggregate(False):
+            out = self.loss(mb)
+        total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+        report = {
+            "loss_objective": float(out["loss_objective"].detach()),
+            "loss_critic": float(out["loss_critic"].detach()),
+            "loss_entropy": float(out["loss_entropy"].detach()),
+            "entropy": float(out["entropy"].detach().mean()),
+            "kl_approx": float(out["kl_approx"].detach().mean()) if "kl_approx" in out else 0.0,
+            "clip_fraction": (
+                float(out["clip_fraction"].detach().mean()) if "clip_fraction" in out else 0.0
+            ),
+        }
+        if cfg.bias_loss_coef > 0:
+            if "bias_target" not in mb.keys():
+                raise ConfigError(
+                    "ppo.bias_loss_coef > 0 needs a 'bias_target' observation; this env has none"
+                )
+            bias = self.bias_module(mb.select(*OBS_KEYS, strict=False).clone(False)).get("bias")
+            bias_loss = F.mse_loss(bias, mb.get("bias_target"))
+            total = total + cfg.bias_loss_coef * bias_loss
+            report["loss_bias"] = float(bias_loss.detach())
+        self.optim.zero_grad(set_to_none=True)
+        total.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+        self.optim.step()
+        self.optim_steps += 1
+        report["grad_norm"] = float(grad_norm)
+        report["loss_total"] = float(total.detach())
+        return report
+
+    def planned_optim_steps(self, total_frames: int) -> int:
+        """Optimiser steps of a run of ``total_frames`` frames (whole batches)."""
+        cfg = self.config
+        n_batches = math.ceil(total_frames / cfg.frames_per_batch)
+        per_epoch = math.ceil(cfg.frames_per_batch / cfg.minibatch_size)
+        return n_batches * cfg.epochs * per_epoch
+
+    # --- loop ------------------------------------------------------------------------------------
+    def run(
+        self, total_frames: int, on_batch: Callable[[int], None] | None = None
+    ) -> dict[str, Any]:
+        """Collect and update batch after batch until :attr:`frames` reaches ``total_frames`` (a
+        global count, whole batches; a resumed trainer continues), the learning rate annealed to
+        zero at the last optimiser step; checkpoint at the end when a ``checkpoint_dir`` is set.
+        ``on_batch(frames)`` is called after each batch. Closes the logger with the summary."""
+        t0 = time.perf_counter()
+        self.anneal_steps = self.planned_optim_steps(total_frames)
+        frames0, steps0 = self.frames, self.optim_steps
+        last: dict[str, float] = {}
+        collect_s = update_s = 0.0
+        while self.frames < total_frames:
+            t1 = time.perf_counter()
+            batch = self.collect()
+            t2 = time.perf_counter()
+            last = self.update(batch)
+            collect_s += t2 - t1
+            update_s += time.perf_counter() - t2
+            if self.logger is not None:
+                self.logger.log_update(last)
+            if on_batch is not None:
+                on_batch(self.frames)
+        wall = time.perf_counter() - t0
+        if self.checkpoint_dir is not None:
+            self.save_checkpoint(self.checkpoint_dir / "last")
+        summary: dict[str, Any] = {
+            "algorithm": "ppo",
+            "frames": self.frames,
+            "run_frames": self.frames - frames0,
+            "batches": self.batches,
+            "optim_steps": self.optim_steps,
+            "grad_steps": self.optim_steps,
+            "grad_steps_per_s": (self.optim_steps - steps0) / update_s if update_s else math.nan,
+            "env_steps_per_s": (self.frames - frames0) / collect_s if collect_s else math.nan,
+            "final_lr": self._lr(),
+            "episodes_finished": self.episodes,
+            "run_wall_time_s": wall,
+            **{f"last_{k}": v for k, v in last.items() if k.startswith("loss_")},
+        }
+        if self.logger is not None:
+            summary = self.logger.close(summary)
+        return summary
+
+    # --- checkpoints -----------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Networks, optimiser, counters, the minibatch generator and the global RNG states."""
+        return {
+            "encoder": self.encoder.state_dict(),
+            "heads": self.heads.state_dict(),
+            "value_heads": self.value_heads.state_dict(),
+            "optim": self.optim.state_dict(),
+            "counters": {
+                "frames": self.frames,
+                "batches": self.batches,
+                "optim_steps": self.optim_steps,
+                "anneal_steps": self.anneal_steps,
+                "episodes": self.episodes,
+            },
+            "generator": self.generator.get_state(),
+            "rng": capture_rng_state(),
+            "config": asdict(self.config),
+        }
+
+    def save_checkpoint(self, path: Path) -> Path:
+        """Write ``state.pt`` (:meth:`state_dict`) and ``meta.json`` into ``path`` atomically. PPO
+        is on-policy: there is no buffer to keep, and the env resumes with a new episode."""
+        path = Path(path)
+        with atomic_dir(path) as tmp:
+            save_state(tmp, self.state_dict())
+            write_json(
+                tmp / "meta.json",
+                {
+                    "algorithm": "ppo",
+                    "frames": self.frames,
+                    "optim_steps": self.optim_steps,
+                    "episodes": self.episodes,
+                },
+            )
+        log.info("checkpoint %s (frame %d)", path, self.frames)
+        return path
+
+    @classmethod
+    def load(
+        cls,
+        path: Path,
+        env: EnvBase,
+        config: PpoConfig,
+        logger: RunLogger | None = None,
+        checkpoint_dir: Path | None = None,
+    ) -> PpoTrainer:
+        """Rebuild a trainer on ``env`` (bare, as for ``__init__``) and restore a checkpoint; the
+        env starts a new episode (seeded ``seed + episodes``)."""
+        trainer = cls(env, config, logger, checkpoint_dir)
+        state = load_state(path)
+        trainer.encoder.load_state_dict(state["encoder"])
+        trainer.heads.load_state_dict(state["heads"])
+        trainer.value_heads.load_state_dict(state["value_heads"])
+        trainer.optim.load_state_dict(state["optim"])
+        c = state["counters"]
+        trainer.frames = int(c["frames"])
+        trainer.batches = int(c["batches"])
+        trainer.optim_steps = int(c["optim_steps"])
+        trainer.anneal_steps = None if c["anneal_steps"] is None else int(c["anneal_steps"])
+        trainer.episodes = int(c["episodes"])
+        trainer.generator.set_state(state["generator"])
+        trainer.env.set_seed(config.seed + trainer.episodes)
+        restore_rng_state(state["rng"])
+        return trainer

@@ -1,0 +1,357 @@
+"""Dataclass schemas of the ``adaptive-slam train`` config tree, stored in Hydra's ConfigStore.
+
+Every option of a group starts its defaults list with its schema (``controller/sac.yaml`` →
+``/controller/sac_schema@controller``), so OmegaConf checks each key and type while Hydra merges
+the files and the command line: a misspelt key (``controller.algorithm.batchsize=8``) or a wrong
+type (``trainer.total_steps=many``) stops ``adaptive-slam train`` before any work, with a message
+naming the full key. Fields are :data:`~omegaconf.MISSING` where the YAML must give the value, so
+each YAML file shows every setting of its option. :func:`check_keys` catches what the merge lets
+through (keys added with ``+key=value``).
+
+Choices are enums, so that a wrong choice is refused at compose time too. Network sizes are not
+here: the trainers read them from the env's specs at build time (``_partial_: true`` nodes).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from adaptive_slam.errors import ConfigError
+
+__all__ = [
+    "Context",
+    "CsvLoggerSchema",
+    "KeyframeEnvSchema",
+    "KeyframeRewardSchema",
+    "Learner",
+    "OnlineTrainerSchema",
+    "ParamEnvSchema",
+    "PoseObs",
+    "PpoAlgorithmSchema",
+    "PpoControllerSchema",
+    "PpoTrainerSchema",
+    "RaceEnvSchema",
+    "RacingRewardSchema",
+    "SacAlgorithmSchema",
+    "SacControllerSchema",
+    "SharedTemporalEncoderSchema",
+    "StaticControllerSchema",
+    "TimeSource",
+    "TrainSchema",
+    "check_keys",
+    "register_configs",
+]
+
+
+class Context(str, Enum):
+    """The score in the parameter-adaptation state (``ParamAdaptEnv(context=...)``)."""
+
+    constrainability = "constrainability"
+    eigenvalues = "eigenvalues"
+
+
+class PoseObs(str, Enum):
+    """The pose feature of the parameter-adaptation state (``ParamAdaptEnv(pose_obs=...)``)."""
+
+    increment = "increment"
+    velocity = "velocity"
+    none = "none"
+
+
+class TimeSource(str, Enum):
+    """Where the reward's ICP time T comes from (``RewardConfig.time_source``)."""
+
+    wall = "wall"
+    compute_cost = "compute_cost"
+
+
+class Learner(str, Enum):
+    """Where SAC's gradient steps run (``SacConfig.learner``)."""
+
+    inline = "inline"
+    thread = "thread"
+
+
+# --- env/ ---------------------------------------------------------------------------------------
+@dataclass
+class ParamEnvSchema:
+    """``env/slam2d_params``: :func:`adaptive_slam.envs.factories.make_slam2d_param_env`."""
+
+    _target_: str = "adaptive_slam.envs.factories.make_slam2d_param_env"
+    seed: int = MISSING
+    max_scans: int | None = MISSING
+    max_steps: int | None = MISSING
+    reward: Any = MISSING
+    context: Context = MISSING
+    world_seed: int = MISSING
+    pose_obs: PoseObs = MISSING
+    param_names: list[str] | None = MISSING
+    carry_params: bool = MISSING
+    include_params_in_obs: bool = MISSING
+    info_keys: bool = MISSING
+    slam: dict[str, Any] = field(default_factory=dict)
+    device: str = MISSING
+
+
+@dataclass
+class KeyframeEnvSchema:
+    """``env/slam2d_keyframe``: :func:`adaptive_slam.envs.factories.make_slam2d_keyframe_env`."""
+
+    _target_: str = "adaptive_slam.envs.factories.make_slam2d_keyframe_env"
+    seed: int = MISSING
+    max_scans: int | None = MISSING
+    max_steps: int | None = MISSING
+    reward: Any = MISSING
+    world_seed: int = MISSING
+    t_max: int = MISSING
+    max_keyframe_gap_m: float | None = MISSING
+    max_keyframe_gap_rad: float | None = MISSING
+    two_stage: bool = MISSING
+    slam: dict[str, Any] = field(default_factory=dict)
+    device: str = MISSING
+
+
+@dataclass
+class RaceEnvSchema:
+    """``env/race``: :func:`adaptive_slam.envs.race.make_race_env`."""
+
+    _target_: str = "adaptive_slam.envs.race.make_race_env"
+    track: str = MISSING
+    frontend: str = MISSING
+    reward: Any = MISSING
+    context: Context = MISSING
+    seed: int = MISSING
+    laps: int = MISSING
+    scenario: dict[str, Any] | None = MISSING
+    max_steps: int | None = MISSING
+    map_cache: str | None = MISSING
+    pose_obs: PoseObs = MISSING
+
+
+# --- reward/ ------------------------------------------------------------------------------------
+@dataclass
+class RacingRewardSchema:
+    """``reward/racing``, ``reward/slam2d``: :class:`adaptive_slam.envs.reward.RewardConfig`."""
+
+    _target_: str = "adaptive_slam.envs.reward.RewardConfig"
+    w_res: float = MISSING
+    icp_budget_ms: float = MISSING
+    k_icp: float = MISSING
+    n_low: float = MISSING
+    p_low: float = MISSING
+    time_source: TimeSource = MISSING
+    cost_to_ms: float = MISSING
+    clip: float = MISSING
+
+
+@dataclass
+class KeyframeRewardSchema:
+    """``reward/keyframe``: :class:`adaptive_slam.envs.keyframe_gate.KeyframeRewardConfig`."""
+
+    _target_: str = "adaptive_slam.envs.keyframe_gate.KeyframeRewardConfig"
+    alpha1: float = MISSING
+    alpha2: float = MISSING
+    alpha3: float = MISSING
+    alpha4: float = MISSING
+    closure_reward: float = MISSING
+    beta: float = MISSING
+    keyframes_per_m: float | None = MISSING
+    over_budget_penalty: float = MISSING
+    r_max: float | None = MISSING
+
+
+# --- controller/ --------------------------------------------------------------------------------
+@dataclass
+class SacAlgorithmSchema:
+    """SAC's hyper-parameters: :class:`adaptive_slam.trainers.sac_online.SacConfig` less the run's
+    ``seed`` / ``device`` (top level) and ``checkpoint_every`` / ``num_threads`` (trainer)."""
+
+    _target_: str = "adaptive_slam.trainers.sac_online.SacConfig"
+    batch_size: int = MISSING
+    buffer_size: int = MISSING
+    actor_lr: float = MISSING
+    critic_lr: float = MISSING
+    alpha_lr: float = MISSING
+    gamma: float = MISSING
+    tau: float = MISSING
+    init_alpha: float = MISSING
+    target_entropy: str = MISSING  # "auto" or a number
+    hidden: list[int] = MISSING
+    utd_ratio: float = MISSING
+    learner: Learner = MISSING
+    publish_every: int = MISSING
+    warm_start_steps: int = MISSING
+    random_steps: int = MISSING
+    deterministic_eval: bool = MISSING
+    loss_function: str = MISSING
+
+
+@dataclass
+class PpoAlgorithmSchema:
+    """PPO's hyper-parameters: :class:`adaptive_slam.trainers.ppo.PpoConfig` less the run's
+    ``seed`` / ``device`` (top level) and ``num_threads`` (trainer); ``d_model`` / ``n_heads``
+    interpolate the ``encoder`` group."""
+
+    _target_: str = "adaptive_slam.trainers.ppo.PpoConfig"
+    gamma: float = MISSING
+    lmbda: float = MISSING
+    clip_epsilon: float = MISSING
+    entropy_coef: float = MISSING
+    critic_coef: float = MISSING
+    max_grad_norm: float = MISSING
+    lr: float = MISSING
+    minibatch_size: int = MISSING
+    epochs: int = MISSING
+    frames_per_batch: int = MISSING
+    loss_critic_type: str = MISSING
+    normalize_advantage: bool = MISSING
+    d_model: int = MISSING
+    n_heads: int = MISSING
+    bias_loss_coef: float = MISSING
+
+
+@dataclass
+class SacControllerSchema:
+    """``controller/sac``, ``controller/eigen_context``: SAC acting on the env's ``context``."""
+
+    name: str = MISSING
+    context: Context = MISSING
+    algorithm: SacAlgorithmSchema = field(default_factory=SacAlgorithmSchema)
+
+
+@dataclass
+class StaticControllerSchema:
+    """``controller/static``: the pipeline keeps its configured parameters (no algorithm)."""
+
+    name: str = MISSING
+    context: Context = MISSING
+    algorithm: Any = None
+
+
+@dataclass
+class PpoControllerSchema:
+    """``controller/ppo``: PPO's Bernoulli keyframe / loop heads on the shared encoder."""
+
+    name: str = MISSING
+    context: Context = MISSING
+    algorithm: PpoAlgorithmSchema = field(default_factory=PpoAlgorithmSchema)
+
+
+# --- encoder/ -----------------------------------------------------------------------------------
+@dataclass
+class SharedTemporalEncoderSchema:
+    """``encoder/shared_temporal``: sizes of :class:`adaptive_slam.modules.SharedTemporalEncoder`
+    (its input sizes come from the env's specs)."""
+
+    d_model: int = MISSING
+    n_heads: int = MISSING
+
+
+# --- trainer/ -----------------------------------------------------------------------------------
+@dataclass
+class OnlineTrainerSchema:
+    """``trainer/online``: :func:`adaptive_slam.trainers.builders.run_online`, one action per
+    scan for ``total_steps`` scans."""
+
+    _target_: str = "adaptive_slam.trainers.builders.run_online"
+    _partial_: bool = True
+    total_steps: int = MISSING
+    checkpoint_every: int = MISSING
+    resume: str | None = MISSING
+    num_threads: int = MISSING
+    progress: bool = MISSING
+
+
+@dataclass
+class PpoTrainerSchema:
+    """``trainer/ppo``: :func:`adaptive_slam.trainers.builders.run_ppo`, batches of
+    ``frames_per_batch`` frames up to ``total_frames``."""
+
+    _target_: str = "adaptive_slam.trainers.builders.run_ppo"
+    _partial_: bool = True
+    total_frames: int = MISSING
+    resume: str | None = MISSING
+    num_threads: int = MISSING
+    progress: bool = MISSING
+
+
+# --- logger/ ------------------------------------------------------------------------------------
+@dataclass
+class CsvLoggerSchema:
+    """``logger/csv``: :class:`adaptive_slam.trainers.run_logger.RunLogger` in the run dir."""
+
+    _target_: str = "adaptive_slam.trainers.run_logger.RunLogger"
+    _partial_: bool = True
+    plots: bool = MISSING
+    fail_threshold_m: float = MISSING
+    flush_every: int = MISSING
+
+
+# --- the primary config -------------------------------------------------------------------------
+@dataclass
+class TrainSchema:
+    """``config.yaml``: the run's seed and device, and one node per group."""
+
+    seed: int = MISSING
+    device: str = MISSING
+    env: Any = MISSING
+    controller: Any = MISSING
+    encoder: Any = MISSING
+    trainer: Any = MISSING
+    reward: Any = MISSING
+    logger: Any = MISSING
+
+
+#: (group, name, schema) of every node stored by :func:`register_configs`.
+SCHEMAS: tuple[tuple[str | None, str, type], ...] = (
+    (None, "train_schema", TrainSchema),
+    ("env", "slam2d_params_schema", ParamEnvSchema),
+    ("env", "slam2d_keyframe_schema", KeyframeEnvSchema),
+    ("env", "race_schema", RaceEnvSchema),
+    ("reward", "racing_schema", RacingRewardSchema),
+    ("reward", "keyframe_schema", KeyframeRewardSchema),
+    ("controller", "sac_schema", SacControllerSchema),
+    ("controller", "static_schema", StaticControllerSchema),
+    ("controller", "ppo_schema", PpoControllerSchema),
+    ("encoder", "shared_temporal_schema", SharedTemporalEncoderSchema),
+    ("trainer", "online_schema", OnlineTrainerSchema),
+    ("trainer", "ppo_schema", PpoTrainerSchema),
+    ("logger", "csv_schema", CsvLoggerSchema),
+)
+
+
+def register_configs() -> None:
+    """Store every schema of :data:`SCHEMAS` in Hydra's ConfigStore (idempotent); call it before
+    composing ``adaptive_slam.conf``'s ``config`` (the app and the tests do)."""
+    cs = ConfigStore.instance()
+    for group, name, node in SCHEMAS:
+        cs.store(group=group, name=name, node=node)
+
+
+def check_keys(cfg: DictConfig, prefix: str = "") -> None:
+    """Raise :class:`ConfigError` naming the first key of ``cfg`` that its node's schema does not
+    declare: the compose-time check refuses ``key=value`` for an unknown key, but ``+key=value``
+    adds it to a structured node anyway."""
+    schema = OmegaConf.get_type(cfg)
+    names = (
+        {f.name for f in dataclasses.fields(schema)}
+        if dataclasses.is_dataclass(schema) and isinstance(schema, type)
+        else None
+    )
+    for key in cfg:
+        name = f"{prefix}{key!s}"
+        if names is not None and key not in names:
+            assert isinstance(schema, type)
+            valid = ", ".join(sorted(n for n in names if not n.startswith("_")))
+            raise ConfigError(f"unknown config key {name!r}; {schema.__name__} takes {valid}")
+        value = cfg._get_node(key)
+        if isinstance(value, DictConfig) and not (
+            value._is_none() or value._is_missing() or value._is_interpolation()
+        ):
+            check_keys(value, prefix=f"{name}.")
