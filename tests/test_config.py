@@ -509,6 +509,10 @@ def test_cli_refuses_a_wrong_key_naming_it(tmp_path: Path, capsys: Any) -> None:
     rc = _train("debug=smoke", "+env.max_scan=3", f"hydra.run.dir={tmp_path}")
     err = capsys.readouterr().err
     assert rc == 2 and "env.max_scan" in err
+    # the SLAM's own config, checked when the env is built, before any step
+    rc = _train("debug=smoke", "+env.slam.tracking.moode=scan2scan", f"hydra.run.dir={tmp_path}")
+    err = capsys.readouterr().err
+    assert rc == 2 and "env.slam.tracking.moode" in err
     assert not (tmp_path / "summary.json").exists()  # nothing ran
 
 
@@ -594,3 +598,11 @@ def test_summarize_marks_a_job_without_summary(tmp_path: Path) -> None:
     ]
     with pytest.raises(ConfigError, match="no Hydra job"):
         summarize(tmp_path / "0" / ".hydra")
+
+
+def test_slam_overrides_reach_the_pipeline(conf: Any) -> None:
+    cfg = conf("+env.slam.tracking.mode=scan2scan", "+env.slam.map_filter.d_min_m=0.2")
+    env = builders.make_env(cfg.env)
+    assert isinstance(env, ParamAdaptEnv)
+    config = env.pipeline.config  # type: ignore[attr-defined]
+    assert config.tracking.mode == "scan2scan" and config.map_filter.d_min_m == 0.2

@@ -132,6 +132,8 @@ class RaceEnvSchema:
     max_steps: int | None = MISSING
     map_cache: str | None = MISSING
     pose_obs: PoseObs = MISSING
+    standstill_s: float = MISSING
+    param_names: list[str] | None = MISSING
 
 
 # --- reward/ ------------------------------------------------------------------------------------

@@ -119,8 +119,12 @@ class ParamAdaptEnv(EnvBase):
         align_gt: bool | None = None,
         seed: int | None = None,
         device: str | torch.device = "cpu",
+        fail_threshold_m: float | None = None,
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([]))
+        # evaluation protocol only: an episode (a lap) whose ground-truth position error exceeds
+        # this is truncated — it never enters an observation or a reward
+        self.fail_threshold_m = fail_threshold_m
         if context not in _CONTEXT_KEYS:
             raise ConfigError(
                 f"context must be 'constrainability' or 'eigenvalues', got {context!r}"
@@ -171,6 +175,7 @@ class ParamAdaptEnv(EnvBase):
                 "n_clamped",
                 "n_nonfinite_actions",
                 "n_nonfinite_obs",
+                "n_failed_episodes",
             ),
             0,
         )
@@ -291,7 +296,15 @@ class ParamAdaptEnv(EnvBase):
             self._update_state(result, info)
         error = self._position_error(result.pose, info)
         self._record(result, info, terms, error, clamped)
-        truncated = self._pending is None or (
+        failed = (
+            self.fail_threshold_m is not None
+            and error is not None
+            and error > self.fail_threshold_m
+        )
+        if failed:
+            self.counters["n_failed_episodes"] += 1
+        self.last_info["failed"] = failed
+        truncated = failed or self._pending is None or (
             self.max_steps is not None and self._episode_steps >= self.max_steps
         )
         dev = self.device

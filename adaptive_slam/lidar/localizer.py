@@ -100,6 +100,10 @@ class FrontEndConfig:
     n_low: int = 200
     residual_jump_factor: float = 3.0
     num_threads: int = 1
+    # exponential smoothing of the constant-velocity motion (0: the last inter-scan motion as
+    # is). Without it, an estimate error of one scan feeds the next prediction twice over and
+    # weakly constrained directions oscillate and diverge in open fields.
+    motion_smoothing: float = 0.5
     cost: CostModel = field(default_factory=CostModel)
 
 
@@ -216,7 +220,8 @@ class AdaptiveLocalizer:
         iterations = res.iterations if res.iterations >= 0 else int(p["max_iterations"])
         healthy, reason = self._health(n_match, res.converged, rho)
         if self.counters["n_scans"] > 1:  # the first scan keeps the given initial velocity
-            self.delta = _orthonormalized(se3.inverse(self.pose) @ pose)
+            measured = _orthonormalized(se3.inverse(self.pose) @ pose)
+            self.delta = _blend(self.delta, measured, 1.0 - self.config.motion_smoothing)
         self.pose = pose
         stats.update(
             icp_time_ms=res.time_ms,
@@ -355,6 +360,15 @@ class AdaptiveLocalizer:
             "map_updated": False,
             "time_ms": 1e3 * (time.perf_counter() - start),
         }
+
+
+def _blend(a: FloatArray, b: FloatArray, weight_b: float) -> FloatArray:
+    """Interpolate two motions: translation linearly, rotation along the geodesic."""
+    rel = Rotation.from_matrix(a[:3, :3].T @ b[:3, :3]).as_rotvec()
+    out = np.eye(4)
+    out[:3, :3] = a[:3, :3] @ Rotation.from_rotvec(weight_b * rel).as_matrix()
+    out[:3, 3] = (1.0 - weight_b) * a[:3, 3] + weight_b * b[:3, 3]
+    return out
 
 
 def _orthonormalized(pose: FloatArray) -> FloatArray:

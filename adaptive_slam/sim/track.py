@@ -373,7 +373,9 @@ def _walled_density() -> StructureDensity:
 
 
 def _open_density() -> StructureDensity:
-    return StructureDensity(poles=0.3, signs=0.1, grandstands=0.05, trees=0.5, light_towers=0.1)
+    # nothing near the track, but scenery in the far band (40–120 m): only a long range, fine
+    # voxels or a wide search radius keep it — the trade-off of the racing paper's open fields
+    return StructureDensity(poles=1.0, signs=0.3, grandstands=0.2, trees=3.0, light_towers=0.5)
 
 
 def _mixed_density() -> StructureDensity:

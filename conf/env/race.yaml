@@ -14,8 +14,10 @@ env:
   reward: ${reward}
   context: ${controller.context}
   seed: ${seed}
-  laps: 1                      # laps per episode
-  scenario: null               # overrides of the race scenario (lidar.race.ScenarioConfig)
+  laps: 1                      # informational: an episode is one lap, trainer.total_steps the run
+  scenario: null               # overrides of lidar.race.ScenarioConfig, e.g. {world: {seed: 3}}
   max_steps: null              # truncate episodes after this many scans
   map_cache: null              # prior-map cache folder (null: $ADAPTIVE_SLAM_CACHE or ~/.cache)
-  pose_obs: increment
+  pose_obs: increment          # increment | velocity | none
+  standstill_s: 0.0            # standstill before the first lap (the paper's 5 s warm start)
+  param_names: null            # controlled parameters (null: all of the front-end's param_space)

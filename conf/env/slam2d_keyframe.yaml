@@ -18,5 +18,5 @@ env:
   max_keyframe_gap_m: null     # safety rule: keep a scan this far from the last keyframe (null: 3x rule)
   max_keyframe_gap_rad: null
   two_stage: false             # also keep what the built-in rule keeps (K = K^H ∪ RL)
-  slam: {}                     # overrides of Slam2DConfig
+  slam: {}                     # overrides of Slam2DConfig: +env.slam.tracking.mode=scan2scan
   device: ${device}

@@ -21,5 +21,5 @@ env:
   carry_params: true           # parameters persist across episodes (deployment never restarts)
   include_params_in_obs: true
   info_keys: false             # reward terms under ("info", ...) in the tensordict
-  slam: {}                     # overrides of Slam2DConfig, e.g. {tracking: {mode: scan2scan}}
+  slam: {}                     # overrides of Slam2DConfig: +env.slam.tracking.mode=scan2scan
   device: ${device}

@@ -18,3 +18,4 @@ deskew: true
 n_low: 200
 residual_jump_factor: 3.0
 num_threads: 1
+motion_smoothing: 0.5

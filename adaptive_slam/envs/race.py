@@ -1,0 +1,149 @@
+"""The racing paper's MDP on the simulated race track: :class:`RaceLapSource` yields the scans of
+one lap per episode, :func:`make_race_env` wraps the adaptive front-end in a
+:class:`ParamAdaptEnv`.
+
+Every episode is one lap with its own speed programme and sensor noise (seed + episode); the
+localizer starts each lap at the lap's ground-truth start pose and velocity (initialisation only).
+A lap whose ground-truth position error exceeds the paper's 3 m is truncated — an evaluation rule
+that never reaches the observation or the reward. The first lap can begin with the car standing
+still (``standstill_s``, the paper's 5 s warm start of the online learner).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adaptive_slam.config_build import build_dataclass
+from adaptive_slam.envs.param_adapt import ParamAdaptEnv
+from adaptive_slam.envs.reward import RewardConfig
+from adaptive_slam.geometry import se3
+from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig
+from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, scans_of_drive
+from adaptive_slam.sim.vehicle import Drive
+
+FloatArray = NDArray[np.float64]
+
+
+def load_frontend(name: str) -> FrontEndConfig:
+    """A named static front-end configuration from ``conf/frontend/<name>.yaml``."""
+    import importlib.resources
+
+    from omegaconf import OmegaConf
+
+    from adaptive_slam.errors import ConfigError
+
+    root = importlib.resources.files("adaptive_slam.conf") / "frontend"
+    path = root / f"{name}.yaml"
+    if not path.is_file():
+        names = sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+        raise ConfigError(f"frontend={name!r}: no such configuration; use one of {names}")
+    values = OmegaConf.to_container(OmegaConf.create(path.read_text()))
+    assert isinstance(values, dict)
+    return build_dataclass(FrontEndConfig, {str(k): v for k, v in values.items()}, "frontend")
+
+
+class RaceLapSource:
+    """One simulated lap per episode: ray-cast scans with ground truth in the info dicts
+    (``gt_pose`` 4×4, ``timestamp``, ``distance_m`` along the lap, ``speed_mps``)."""
+
+    def __init__(self, scenario: RaceScenario, seed: int = 0, standstill_s: float = 0.0) -> None:
+        self.scenario = scenario
+        self.base_seed = seed
+        self.standstill_s = standstill_s
+        self._episode = -1
+        self._drive: Drive | None = None
+        self._iter: Any = None
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a lap: ``seed`` picks it (default the next one of the source's own sequence)."""
+        self._episode = self._episode + 1 if seed is None else seed - self.base_seed
+        lap_seed = self.base_seed + self._episode
+        standstill = self.standstill_s if self._episode == 0 else 0.0
+        cfg = self.scenario.config
+        drive_cfg = replace(cfg.drive, laps=1, start_standstill_s=standstill)
+        from adaptive_slam.sim.vehicle import simulate_drive
+
+        self._drive = simulate_drive(
+            self.scenario.path_xy(),
+            drive_cfg,
+            np.random.default_rng(lap_seed),
+            height_fn=self.scenario.world.smooth_height,
+        )
+        self._iter = scans_of_drive(self.scenario, self._drive, lap_seed)
+
+    def next(self) -> tuple[Any, dict[str, Any]] | None:
+        """The next scan of the lap and its ground-truth info, or ``None`` at the lap's end."""
+        assert self._iter is not None and self._drive is not None, "call reset() first"
+        item = next(self._iter, None)
+        if item is None:
+            return None
+        i, scan, gt = item
+        d = self._drive
+        info = {
+            "gt_pose": gt,
+            "timestamp": float(d.times[i]),
+            "distance_m": float(d.s[i] - d.s[0]),
+            "speed_mps": float(d.speed[i]),
+        }
+        return scan, info
+
+    def initial_pose(self) -> FloatArray | None:
+        """Ground-truth sensor pose at the lap start."""
+        return None if self._drive is None else self._drive.poses[0]
+
+    def initial_velocity(self) -> FloatArray:
+        """Ground-truth motion over one scan period at the lap start (4×4, sensor frame)."""
+        assert self._drive is not None
+        d = self._drive
+        dt = float(d.times[1] - d.times[0])
+        return se3.between(d.poses[0], d.pose_at(np.array([d.times[0] + dt]))[0])
+
+
+def make_race_env(
+    track: str = "IMS",
+    frontend: str = "initial_tuned",
+    reward: RewardConfig | None = None,
+    context: str = "constrainability",
+    seed: int = 0,
+    laps: int = 1,
+    scenario: dict[str, Any] | None = None,
+    max_steps: int | None = None,
+    map_cache: str | None = None,
+    pose_obs: str = "increment",
+    standstill_s: float = 0.0,
+    param_names: list[str] | None = None,
+) -> ParamAdaptEnv:
+    """The race-track parameter-adaptation environment.
+
+    ``frontend`` names the starting configuration (``conf/frontend/``); ``scenario`` overrides
+    :class:`ScenarioConfig` keys (e.g. ``{"world": {"ground_roughness_m": 0.03}}``); ``laps`` is
+    informational for the trainer (one episode = one lap); ``standstill_s`` the warm-start
+    standstill before the first lap."""
+    del laps  # one episode per lap; the trainer decides how many steps to run
+    values: dict[str, Any] = {"track": track, **(scenario or {})}
+    scen_cfg = build_dataclass(ScenarioConfig, values, "env.scenario")
+    scen = RaceScenario(scen_cfg, map_cache=Path(map_cache) if map_cache else None)
+    prior = scen.prior_map()
+    fe = load_frontend(frontend)
+    source = RaceLapSource(scen, seed=seed, standstill_s=standstill_s)
+
+    def factory(src: Any) -> AdaptiveLocalizer:
+        pose = src.initial_pose()
+        return AdaptiveLocalizer(prior, pose, fe, initial_velocity=src.initial_velocity())
+
+    return ParamAdaptEnv(
+        factory,
+        source,
+        reward or RewardConfig(),
+        context=context,  # type: ignore[arg-type]
+        pose_obs=pose_obs,  # type: ignore[arg-type]
+        param_names=param_names,
+        max_steps=max_steps,
+        seed=seed,
+        fail_threshold_m=scen_cfg.fail_threshold_m,
+    )
