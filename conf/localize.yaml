@@ -44,11 +44,11 @@ scenario:
       trees: 0.5
       light_towers: 0.3
     open_density:
-      poles: 0.3
-      signs: 0.1
-      grandstands: 0.05
-      trees: 0.5
-      light_towers: 0.1
+      poles: 1.0
+      signs: 0.3
+      grandstands: 0.2
+      trees: 3.0
+      light_towers: 0.5
     mixed_density:
       poles: 1.5
       signs: 0.5

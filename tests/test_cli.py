@@ -358,15 +358,14 @@ def test_icp_ab_table_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str
 
 
 def _config_names() -> list[str]:
-    root = resources.files("adaptive_slam.conf")
-    names = []
-    for path in Path(str(root)).rglob("*.yaml"):
-        names.append(path.relative_to(Path(str(root))).with_suffix("").as_posix())
-    return sorted(names)
+    """The primary configs of the ``slam2d`` and ``localize`` commands (``config.yaml``, the
+    ``train`` tree, and the group options are covered by tests/test_config.py)."""
+    root = Path(str(resources.files("adaptive_slam.conf")))
+    return sorted(p.stem for p in root.glob("*.yaml") if p.stem != "config")
 
 
 def test_conf_has_yaml_files() -> None:
-    assert "slam2d" in _config_names()
+    assert {"slam2d", "localize"} <= set(_config_names())
 
 
 @pytest.mark.parametrize("name", _config_names())
@@ -374,17 +373,24 @@ def test_every_config_composes_and_builds(name: str) -> None:
     from hydra import compose, initialize_config_module
     from omegaconf import OmegaConf
 
+    from adaptive_slam.lidar.localizer import FrontEndConfig
+    from adaptive_slam.lidar.race import ScenarioConfig
+
     with initialize_config_module("adaptive_slam.conf", version_base="1.3"):
         cfg = compose(name)
     container = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(container, dict)
-    if "slam" not in container:
-        pytest.skip(f"{name} has no slam node")
-    slam = build_dataclass(Slam2DConfig, container["slam"], prefix="slam")  # type: ignore[arg-type]
-    assert isinstance(slam, Slam2DConfig)
     if name == "slam2d":
+        slam = build_dataclass(Slam2DConfig, container["slam"], prefix="slam")  # type: ignore[arg-type]
         # the primary config spells out the dataclass defaults
         assert slam == Slam2DConfig()
+    elif name == "localize":
+        fe = build_dataclass(FrontEndConfig, container["frontend"], prefix="frontend")  # type: ignore[arg-type]
+        sc = build_dataclass(ScenarioConfig, container["scenario"], prefix="scenario")  # type: ignore[arg-type]
+        assert fe.params["max_range_m"] == 40.0  # the default frontend is initial_tuned
+        assert sc == ScenarioConfig()
+    else:
+        pytest.fail(f"no build check for the primary config {name}")
 
 
 def test_outputs_have_the_default_file_permissions(tmp_path: Path) -> None:

@@ -304,8 +304,10 @@ class ParamAdaptEnv(EnvBase):
         if failed:
             self.counters["n_failed_episodes"] += 1
         self.last_info["failed"] = failed
-        truncated = failed or self._pending is None or (
-            self.max_steps is not None and self._episode_steps >= self.max_steps
+        truncated = (
+            failed
+            or self._pending is None
+            or (self.max_steps is not None and self._episode_steps >= self.max_steps)
         )
         dev = self.device
         out = TensorDict(

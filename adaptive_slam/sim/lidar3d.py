@@ -6,8 +6,8 @@ noise, per-ray dropout, sweep rate); ``cast_scan`` casts one sweep into an Open3
 ``PointCloudScan``. Columns fire one after the other over the sweep period, so with a moving
 sensor (``pose_at`` a function of time) each column's rays leave from the pose at its firing time
 and each point comes back in the sensor frame at its firing time, un-deskewed, as a real driver
-delivers them (the motion distortion a LiDAR front-end has to undo with the per-point times). Sensor frame: x forward,
-y left, z up; distances in metres, angles in degrees in the model and radians in arrays.
+delivers them (the motion distortion a LiDAR front-end has to undo with the per-point times).
+Sensor frame: x forward, y left, z up; distances in metres, angles in degrees in the model and radians in arrays.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.errors import ConfigError
-from adaptive_slam.geometry import se3
 
 FloatArray = NDArray[np.float64]
 
@@ -204,7 +203,6 @@ def cast_scan(
     n_col, n_ring = model.n_columns, model.n_rings
     poses = _sensor_poses(pose_at, stamp + tab.column_dt, motion_distortion)
     rays = np.empty((n_col, n_ring, 6), dtype=np.float32)
-    start = poses[0]
     moving = len(poses) > 1
     # World directions: one (R, 3) @ (3, 3) product per column, written straight into the float32
     # ray buffer. Products this small run single-threaded in BLAS; one large product (all rays at

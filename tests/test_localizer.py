@@ -1,0 +1,194 @@
+"""The adaptive 3D front-end: parameters take effect, a well-constrained simulated lap is
+recovered, the stats schema, the real LiDAR pair, the KITTI round trip and the localize command."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from adaptive_slam.datasets.kitti import KittiFolder, write_kitti_folder
+from adaptive_slam.datasets.pointcloud import PointCloudScan
+from adaptive_slam.geometry import se3
+from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig
+from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, run_laps
+from adaptive_slam.paths import data_path
+from adaptive_slam.pipeline import missing_stats_keys
+from adaptive_slam.sim.track import WorldConfig
+from adaptive_slam.sim.vehicle import DriveConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def stadium_csv(path: Path, straight: float = 150.0, radius: float = 30.0) -> Path:
+    """A small closed stadium track in the TUMFTM format."""
+    pts = []
+    for x in np.arange(0.0, straight, 2.0):
+        pts.append((x, 0.0))
+    for a in np.arange(-np.pi / 2, np.pi / 2, 2.0 / radius):
+        pts.append((straight + radius * np.cos(a), radius + radius * np.sin(a)))
+    for x in np.arange(straight, 0.0, -2.0):
+        pts.append((x, 2 * radius))
+    for a in np.arange(np.pi / 2, 3 * np.pi / 2, 2.0 / radius):
+        pts.append((radius * np.cos(a), radius + radius * np.sin(a)))
+    with open(path, "w") as fh:
+        fh.write("# x_m,y_m,w_tr_right_m,w_tr_left_m\n")
+        for x, y in pts:
+            fh.write(f"{x:.4f},{y:.4f},6.0,6.0\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def scenario(tmp_path_factory: pytest.TempPathFactory) -> RaceScenario:
+    """A walled stadium with 3 cm ground texture: well constrained everywhere."""
+    tmp = tmp_path_factory.mktemp("race")
+    cfg = ScenarioConfig(
+        track=str(stadium_csv(tmp / "stadium.csv")),
+        line="centre",
+        world=WorldConfig(
+            sections=["walled"],
+            section_length_m=100.0,
+            runoff_width_m=40.0,
+            ground_roughness_m=0.03,
+        ),
+        drive=DriveConfig(v_max_mps=25.0, v_min_mps=15.0, a_lat_mps2=15.0, speed_changes_per_lap=2),
+    )
+    cfg.survey.spacing_m = 6.0
+    return RaceScenario(cfg, map_cache=tmp / "maps")
+
+
+def first_scans(scenario: RaceScenario, n: int) -> tuple[list[PointCloudScan], np.ndarray]:
+    from adaptive_slam.lidar.race import scans_of_drive
+
+    drive = scenario.drive(1, 0)
+    scans, poses = [], []
+    for i, scan, gt in scans_of_drive(scenario, drive, 0):
+        if i >= n:
+            break
+        scans.append(scan)
+        poses.append(gt)
+    return scans, np.asarray(poses)
+
+
+def localizer_at(scenario: RaceScenario, gt0: np.ndarray, gt1: np.ndarray, **params: float):
+    cfg = FrontEndConfig(params=dict(params))
+    return AdaptiveLocalizer(scenario.prior_map(), gt0, cfg, initial_velocity=se3.between(gt0, gt1))
+
+
+def test_well_constrained_lap_recovered(scenario: RaceScenario) -> None:
+    rows, records, drive, est = run_laps(scenario, FrontEndConfig(), laps=1, seed=0)
+    err = np.array([r["position_error_m"] for r in rows])
+    assert len(records) == 1 and not records[0].failed
+    assert len(rows) == len(drive.times)
+    # a walled, textured lap: sub-decimetre on average, never near the 3 m failure threshold
+    assert float(np.sqrt(np.mean(err**2))) < 0.25
+    assert float(err.max()) < 1.0
+    assert missing_stats_keys(rows[5] | {"constrainability": 0, "hessian_eigenvalues": 0}) == []
+
+
+def test_stats_record_and_score(scenario: RaceScenario) -> None:
+    scans, gt = first_scans(scenario, 3)
+    loc = localizer_at(scenario, gt[0], gt[1])
+    res = [loc.step(s) for s in scans]
+    st = res[-1].stats
+    assert missing_stats_keys(st) == []
+    c = st["constrainability"]
+    assert c.shape == (6,) and np.all((c >= 0) & (c <= 1)) and c.max() == 1.0
+    assert st["hessian_eigenvalues"].shape == (6,)
+    assert np.all(np.diff(st["hessian_eigenvalues"]) >= 0)
+    assert st["n_match"] <= st["n_down"] and st["iterations"] >= 1
+    assert st["healthy"] and st["residual"] < 0.1
+    # the score adds little to the registration (the benchmark measures the overhead)
+    assert st["score_time_ms"] >= 0.0
+
+
+def test_parameter_change_takes_effect(scenario: RaceScenario) -> None:
+    scans, gt = first_scans(scenario, 3)
+    loc = localizer_at(scenario, gt[0], gt[1], voxel_size_m=3.0)
+    n_coarse = loc.step(scans[0]).stats["n_down"]
+    applied = loc.set_params(voxel_size_m=0.75, max_range_m=500.0)
+    assert applied == {"voxel_size_m": 0.75, "max_range_m": 120.0}  # clamped to the safe range
+    assert any("max_range_m" in note for note in loc.clamp_log)
+    n_fine = loc.step(scans[1]).stats["n_down"]
+    assert n_fine > 3 * n_coarse
+
+
+def test_map_update_interval_and_spacing(scenario: RaceScenario) -> None:
+    scans, gt = first_scans(scenario, 8)
+    loc = localizer_at(scenario, gt[0], gt[1], map_update_interval=3, keyframe_spacing_m=0.0)
+    updated = [loc.step(s).stats["map_updated"] for s in scans]
+    assert updated == [True, False, False, True, False, False, True, False]
+    loc = localizer_at(scenario, gt[0], gt[1], map_update_interval=1, keyframe_spacing_m=40.0)
+    updated = [loc.step(s).stats["map_updated"] for s in scans]
+    assert updated[0] and sum(updated) <= 3  # ~2 m per scan: a rebuild every ~40 m at most
+
+
+def test_empty_and_nonfinite_scans_are_counted(scenario: RaceScenario) -> None:
+    scans, gt = first_scans(scenario, 2)
+    loc = localizer_at(scenario, gt[0], gt[1])
+    pts = scans[0].points.copy()
+    pts[:10] = np.nan
+    bad = dataclasses.replace(scans[0], points=pts)
+    res = loc.step(bad)
+    assert loc.counters["n_nonfinite_points"] == 10 and np.isfinite(res.pose).all()
+    empty = PointCloudScan(np.zeros((0, 3)), stamp=0.1, index=1)
+    res = loc.step(empty)
+    assert res.skipped and loc.counters["n_empty_scans"] == 1 and not res.stats["healthy"]
+
+
+def test_kitti_round_trip_reproduces_trajectory(scenario: RaceScenario, tmp_path: Path) -> None:
+    scans, gt = first_scans(scenario, 6)
+    # a KITTI .bin keeps x y z intensity only: no per-point times, so de-skewing is off for both
+    plain = [PointCloudScan(s.points.astype(np.float32), s.stamp, s.index) for s in scans]
+    folder = write_kitti_folder(tmp_path / "seq", plain, gt, np.array([s.stamp for s in scans]))
+    back = KittiFolder(folder)
+    assert len(back) == len(plain)
+    np.testing.assert_allclose(back.poses, gt, atol=1e-6)
+
+    def run(seq: list[PointCloudScan]) -> np.ndarray:
+        cfg = FrontEndConfig(deskew=False)
+        loc = AdaptiveLocalizer(scenario.prior_map(), gt[0], cfg, se3.between(gt[0], gt[1]))
+        return np.array([loc.step(s).pose for s in seq])
+
+    np.testing.assert_allclose(run(list(back)), run(plain), atol=1e-9)
+
+
+@pytest.mark.skipif(
+    data_path("lidar3d-pair") is None, reason="needs ../shared/data/lidar3d-pair (real scans)"
+)
+def test_real_pair_registration() -> None:
+    import small_gicp
+
+    from adaptive_slam.datasets.pointcloud_folder import read_point_cloud_file
+    from adaptive_slam.lidar.registration import Submap, make_engine
+
+    root = data_path("lidar3d-pair")
+    assert root is not None
+    target = read_point_cloud_file(root / "251370668.pcd")[0]
+    source = read_point_cloud_file(root / "251371071.pcd")[0]
+    ref = np.loadtxt(root / "relative.txt").reshape(4, 4)
+
+    def centroids(points: np.ndarray) -> np.ndarray:  # voxel-grid centroids at 0.25 m
+        return np.asarray(small_gicp.voxelgrid_sampling(points, 0.25).points())[:, :3]
+
+    sub = Submap(centroids(target))
+    res = make_engine("gicp").align(centroids(source), sub, np.eye(4), 1.0, 50)
+    assert se3.translation_error(res.pose, ref) < 0.03
+    assert np.degrees(se3.rotation_error_rad(res.pose, ref)) < 0.3
+
+
+def test_localize_yaml_mirrors_scenario_defaults() -> None:
+    cfg = yaml.safe_load((ROOT / "conf" / "localize.yaml").read_text())
+    assert cfg["scenario"] == json.loads(json.dumps(dataclasses.asdict(ScenarioConfig())))
+
+
+def test_localize_cli_bad_key(capsys: pytest.CaptureFixture[str]) -> None:
+    from adaptive_slam.cli import main
+
+    assert main(["localize", "frontend.params.voxel_size=2.0", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "voxel_size" in err
