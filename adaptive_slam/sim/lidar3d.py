@@ -7,7 +7,8 @@ noise, per-ray dropout, sweep rate); ``cast_scan`` casts one sweep into an Open3
 sensor (``pose_at`` a function of time) each column's rays leave from the pose at its firing time
 and each point comes back in the sensor frame at its firing time, un-deskewed, as a real driver
 delivers them (the motion distortion a LiDAR front-end has to undo with the per-point times).
-Sensor frame: x forward, y left, z up; distances in metres, angles in degrees in the model and radians in arrays.
+Sensor frame: x forward, y left, z up; distances in metres, angles in degrees in the model and
+radians in arrays.
 """
 
 from __future__ import annotations
