@@ -4,9 +4,13 @@
 setup:
 	bash scripts/setup.sh
 
-# Main job: the 2D ICP SLAM on the embedded simulated room + hallway, outputs under outputs/demo
+# Main job: the racing paper's default — online SAC next to the initial_tuned static
+# configuration on the embedded IMS track (2 laps each, in parallel), then the comparison table;
+# everything under outputs/demo
 run: setup
-	.venv/bin/adaptive-slam slam2d --log sim:hallway --reference log --out outputs/demo
+	.venv/bin/adaptive-slam train -m experiment=racing_demo controller=sac,static \
+		hydra/launcher=joblib hydra.sweep.dir=outputs/demo
+	.venv/bin/adaptive-slam summarize outputs/demo
 
 lint: setup
 	.venv/bin/ruff check adaptive_slam modules trainers tests benchmarks
