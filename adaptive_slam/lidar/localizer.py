@@ -104,6 +104,8 @@ class FrontEndConfig:
     # is). Without it, an estimate error of one scan feeds the next prediction twice over and
     # weakly constrained directions oscillate and diverge in open fields.
     motion_smoothing: float = 0.5
+    # the score's correspondences come from at most this many scan points (0: all)
+    score_max_points: int = 1000
     cost: CostModel = field(default_factory=CostModel)
 
 
@@ -303,6 +305,12 @@ class AdaptiveLocalizer:
         """Correspondences of the downsampled scan at the initial guess (before optimisation, as
         the paper computes the score): planar points with a valid map normal → point-to-plane,
         edge points → point-to-point; points and normals in the sensor frame."""
+        n_max = self.config.score_max_points
+        if n_max and len(source) > n_max:
+            # c is a ratio of sums over pairs: an even, deterministic subsample estimates it
+            # without bias and bounds the cost of the extra nearest-neighbour query
+            keep = np.linspace(0, len(source) - 1, n_max).astype(np.int64)
+            source, is_edge = source[keep], is_edge[keep]
         world = se3.transform_points(guess, source)
         idx, dist = submap.nearest(world)
         ok = (idx >= 0) & (dist <= self._params["max_correspondence_distance_m"])

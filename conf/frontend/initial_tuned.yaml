@@ -19,3 +19,4 @@ n_low: 200
 residual_jump_factor: 3.0
 num_threads: 1
 motion_smoothing: 0.5
+score_max_points: 1000
