@@ -208,6 +208,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
         laps=int(cfg["laps"]),
         seed=int(cfg["seed"]),
         stop_lap_on_failure=bool(cfg["stop_lap_on_failure"]),
+        max_scans=None if cfg["max_scans"] is None else int(cfg["max_scans"]),
         progress=bool(cfg["progress"]) and sys.stderr.isatty(),
     )
     out.mkdir(parents=True, exist_ok=True)

@@ -27,8 +27,13 @@ def load(path: Path) -> np.ndarray:
                 continue
             rebuilt = float(r["n_submap"]) if r.get("map_updated") == "True" else 0.0
             rows.append(
-                [float(r["n_down"]) * max(float(r["iterations"]), 1.0), rebuilt,
-                 float(r["n_raw"]), 1.0, float(r["time_ms"])]
+                [
+                    float(r["n_down"]) * max(float(r["iterations"]), 1.0),
+                    rebuilt,
+                    float(r["n_raw"]),
+                    1.0,
+                    float(r["time_ms"]),
+                ]
             )
     return np.asarray(rows)
 

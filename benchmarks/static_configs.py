@@ -49,10 +49,40 @@ def run_one(track: str, config: str, laps: int, seed: int, out: Path, force: boo
     return data
 
 
+def with_model_cost(data: dict, folder: Path) -> dict:
+    data = dict(data)
+    data["compute_cost_mean"] = modelled_cost(folder / "scans.csv")
+    return data
+
+
+def modelled_cost(scans_csv: Path) -> float:
+    """Mean compute cost of a run with the current ``CostModel`` (recomputed from the per-scan
+    CSV, so runs made before a recalibration stay comparable)."""
+    import csv
+
+    from adaptive_slam.lidar.localizer import CostModel
+
+    model, costs = CostModel(), []
+    with open(scans_csv, newline="") as fh:
+        for r in csv.DictReader(fh):
+            if r.get("skipped") == "True" or not r.get("iterations"):
+                continue
+            rebuilt = int(float(r["n_submap"])) if r.get("map_updated") == "True" else 0
+            costs.append(
+                model(
+                    int(float(r["n_raw"])),
+                    int(float(r["n_down"])),
+                    int(float(r["iterations"])),
+                    rebuilt,
+                )
+            )
+    return sum(costs) / max(len(costs), 1)
+
+
 def table(rows: list[dict]) -> str:
     head = (
         "| track | configuration | failed laps | first failures [m] | mean error [m] | "
-        "ICP ms mean | ICP ms p95 | compute cost mean | scans | laps/min |\n"
+        "ICP ms mean | ICP ms p95 | compute [model ms] | scans | laps/min |\n"
         "|---|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = []
@@ -80,7 +110,8 @@ def main() -> int:
     rows = []
     for track in args.tracks:
         for config in args.configs:
-            rows.append(run_one(track, config, args.laps, args.seed, args.out, args.force))
+            data = run_one(track, config, args.laps, args.seed, args.out, args.force)
+            rows.append(with_model_cost(data, args.out / f"{track}-{config}"))
             text = table(rows)
             args.out.mkdir(parents=True, exist_ok=True)
             (args.out / "table.md").write_text(text)

@@ -192,3 +192,10 @@ def test_localize_cli_bad_key(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["localize", "frontend.params.voxel_size=2.0", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "voxel_size" in err
+
+
+def test_planar_threshold_above_edge_threshold_is_capped(scenario: RaceScenario) -> None:
+    scans, gt = first_scans(scenario, 2)
+    loc = localizer_at(scenario, gt[0], gt[1], edge_threshold=0.002, planar_threshold=0.005)
+    res = loc.step(scans[0])  # both inside their safe ranges; planar > edge must still run
+    assert not res.skipped and res.stats["n_down"] > 0

@@ -65,23 +65,30 @@ PARAM_SPACE: tuple[ParamSpec, ...] = (
 
 @dataclass
 class CostModel:
-    """Deterministic compute-cost model in model-milliseconds:
+    """Deterministic compute-cost model of one front-end step, in model-milliseconds:
     ``ms_per_point_iter · n_down · iterations + ms_per_map_point · submap points rebuilt +
-    ms_per_raw_point · raw points + ms_fixed``. Calibrated against wall time by
-    ``benchmarks/frontend_cost.py`` (coefficients and fit quality in BENCHMARKS.md)."""
+    ms_per_raw_point · raw points + ms_fixed`` (never below 0).
 
-    ms_per_point_iter: float = 2.0e-4
-    ms_per_map_point: float = 6.0e-4
-    ms_per_raw_point: float = 3.0e-5
-    ms_fixed: float = 0.5
+    Fitted to the measured per-scan time (feature stage, de-skew, downsampling, submap rebuild,
+    score, registration) by ``benchmarks/frontend_cost.py`` on three configurations, 600 scans of
+    IMS on the 2-core development machine: R² = 0.996, 31 / 52 / 103 ms measured against
+    32 / 51 / 103 ms modelled (BENCHMARKS.md). The reward's time term reads this model, so it
+    is reproducible and sits on the paper's 20 ms budget scale: the efficient configuration costs
+    about 1.5 budgets, the conservative one about 5."""
+
+    ms_per_point_iter: float = 5.29e-4
+    ms_per_map_point: float = 1.024e-3
+    ms_per_raw_point: float = 8.54e-4
+    ms_fixed: float = -22.3
 
     def __call__(self, n_raw: int, n_down: int, iterations: int, n_map_rebuilt: int) -> float:
-        return (
+        cost = (
             self.ms_per_point_iter * n_down * max(iterations, 1)
             + self.ms_per_map_point * n_map_rebuilt
             + self.ms_per_raw_point * n_raw
             + self.ms_fixed
         )
+        return max(cost, 0.0)
 
 
 @dataclass
@@ -256,10 +263,12 @@ class AdaptiveLocalizer:
         n_raw = len(scan)
         if n_raw == 0:
             return np.zeros((0, 3)), np.zeros(0, bool), 0
+        # the two thresholds adapt independently; a planar threshold above the edge threshold
+        # would label a point both, so it is capped at the edge threshold (every point labelled)
         feats = extract_features(
             scan,
             edge_threshold=p["edge_threshold"],
-            planar_threshold=p["planar_threshold"],
+            planar_threshold=min(p["planar_threshold"], p["edge_threshold"]),
             half_window=self.config.feature_half_window,
         )
         pts = scan.points

@@ -187,9 +187,11 @@ def run_laps(
     stop_lap_on_failure: bool = True,
     on_row: Callable[[dict[str, Any]], None] | None = None,
     progress: bool = False,
+    max_scans: int | None = None,
 ) -> tuple[list[dict[str, Any]], list[LapRecord], Drive, FloatArray]:
     """Localize ``laps`` laps; returns per-scan rows, per-lap records, the drive and the
-    estimated poses (NaN for scans not processed after a failure).
+    estimated poses (NaN for scans not processed after a failure). ``max_scans`` stops after
+    that many scans (a quick check of a track; the lap is then counted as it stands).
 
     ``controller(localizer, last_stats)`` may call ``set_params`` before each scan. After a
     failed lap the localizer is re-created at the next lap's ground-truth start pose (the
@@ -224,6 +226,8 @@ def run_laps(
             )
 
     for i, scan, gt in iterator:
+        if max_scans is not None and i >= max_scans:
+            break
         lap = int(drive.lap[i])
         if not lap_state or lap != lap_state["lap"]:
             close_lap()
