@@ -74,7 +74,11 @@ def write_kitti(path: str | Path, trajectory: Trajectory2D) -> None:
         np.savetxt(handle, rows, fmt="%.9e")
 
 
-def _load_rows(path: Path) -> NDArray[np.float64]:
+def load_numeric_rows(path: Path, widths: tuple[int, ...], what: str) -> NDArray[np.float64]:
+    """All numeric rows of a whitespace (or comma) separated file whose width is one of ``widths``;
+    blank and ``#`` lines are skipped; every malformed line raises naming file and line."""
+    if not path.is_file():
+        raise InputFormatError(path, None, "file not found")
     rows: list[list[float]] = []
     width: int | None = None
     with open(path) as handle:
@@ -87,19 +91,20 @@ def _load_rows(path: Path) -> NDArray[np.float64]:
             except ValueError as exc:
                 raise InputFormatError(path, lineno, f"non-numeric value ({exc})") from None
             if width is None:
-                width = len(values)
-                if width not in (8, 12, 13):
+                if len(values) not in widths:
+                    expected = " or ".join(str(w) for w in widths)
                     raise InputFormatError(
-                        path, lineno, f"{width} columns: expected 8 (TUM), 12 or 13 (KITTI)"
+                        path, lineno, f"{len(values)} columns: expected {expected} ({what})"
                     )
+                width = len(values)
             elif len(values) != width:
                 raise InputFormatError(path, lineno, f"{len(values)} columns, expected {width}")
             if not np.all(np.isfinite(values)):
                 raise InputFormatError(path, lineno, "NaN or infinite value")
             rows.append(values)
     if not rows:
-        raise InputFormatError(path, None, "no poses in file")
-    return np.asarray(rows)
+        raise InputFormatError(path, None, f"no {what} in file")
+    return np.asarray(rows, dtype=np.float64)
 
 
 def read_trajectory(path: str | Path) -> Trajectory2D:
@@ -110,7 +115,7 @@ def read_trajectory(path: str | Path) -> Trajectory2D:
     of the rotation; for KITTI camera poses (y down) pass ground-plane coordinates instead.
     """
     path = Path(path)
-    rows = _load_rows(path)
+    rows = load_numeric_rows(path, (8, 12, 13), "poses: 8 (TUM), 12 or 13 (KITTI)")
     if rows.shape[1] == 8:
         t, x, y = rows[:, 0], rows[:, 1], rows[:, 2]
         qx, qy, qz, qw = rows[:, 4], rows[:, 5], rows[:, 6], rows[:, 7]

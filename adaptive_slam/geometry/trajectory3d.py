@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 from adaptive_slam.atomic import atomic_open
 from adaptive_slam.errors import InputFormatError
 from adaptive_slam.geometry import se3
+from adaptive_slam.geometry.trajectory import load_numeric_rows
 
 FloatArray = NDArray[np.float64]
 
@@ -94,46 +95,13 @@ class Trajectory3D:
             np.savetxt(handle, rows, fmt="%.12e")
 
 
-def _load_numeric_rows(path: Path, widths: tuple[int, ...], what: str) -> FloatArray:
-    """All numeric rows of a whitespace (or comma) separated file whose width is one of ``widths``;
-    blank and ``#`` lines are skipped; every malformed line raises naming file and line."""
-    if not path.is_file():
-        raise InputFormatError(path, None, "file not found")
-    rows: list[list[float]] = []
-    width: int | None = None
-    with open(path) as handle:
-        for lineno, line in enumerate(handle, start=1):
-            text = line.strip()
-            if not text or text.startswith("#"):
-                continue
-            try:
-                values = [float(v) for v in text.replace(",", " ").split()]
-            except ValueError as exc:
-                raise InputFormatError(path, lineno, f"non-numeric value ({exc})") from None
-            if width is None:
-                if len(values) not in widths:
-                    expected = " or ".join(str(w) for w in widths)
-                    raise InputFormatError(
-                        path, lineno, f"{len(values)} columns: expected {expected} ({what})"
-                    )
-                width = len(values)
-            elif len(values) != width:
-                raise InputFormatError(path, lineno, f"{len(values)} columns, expected {width}")
-            if not np.all(np.isfinite(values)):
-                raise InputFormatError(path, lineno, "NaN or infinite value")
-            rows.append(values)
-    if not rows:
-        raise InputFormatError(path, None, f"no {what} in file")
-    return np.asarray(rows, dtype=np.float64)
-
-
 def read_times(path: str | Path) -> FloatArray:
     """Read a KITTI-style ``times.txt`` (one time in seconds a line) → (N,) float64.
 
     Blank and ``#`` lines are skipped; a non-numeric line or one with several columns raises
     ``InputFormatError`` naming file and line.
     """
-    return _load_numeric_rows(Path(path), (1,), "times")[:, 0]
+    return load_numeric_rows(Path(path), (1,), "times")[:, 0]
 
 
 def read_tum3d(path: str | Path) -> Trajectory3D:
@@ -143,7 +111,7 @@ def read_tum3d(path: str | Path) -> Trajectory3D:
     file and line, as do non-numeric values and wrong column counts.
     """
     path = Path(path)
-    rows = _load_numeric_rows(path, (8,), "TUM poses")
+    rows = load_numeric_rows(path, (8,), "TUM poses")
     quat = rows[:, 4:8]
     norms = np.linalg.norm(quat, axis=1)
     bad = np.flatnonzero(norms < 1e-9)
@@ -163,7 +131,7 @@ def read_kitti_poses(
     count that differs from the pose count raises ``InputFormatError`` naming both files.
     """
     path = Path(path)
-    rows = _load_numeric_rows(path, (12, 13), "KITTI poses")
+    rows = load_numeric_rows(path, (12, 13), "KITTI poses")
     if rows.shape[1] == 13:
         file_times, mats = rows[:, 0], rows[:, 1:]
     else:
