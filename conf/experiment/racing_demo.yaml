@@ -2,9 +2,9 @@
 # The main job (`make run`): the racing paper's default — online SAC on the default track (IMS,
 # embedded) for about two laps, next to the `initial_tuned` static configuration. Run both with
 #   adaptive-slam train -m experiment=racing_demo controller=sac,static hydra/launcher=joblib
-# and tabulate with `adaptive-slam summarize <sweep dir>`. Compared with `racing_sac` it makes
-# 2 gradient steps per scan instead of the paper's 10, so that both runs fit in a few minutes on
-# a 2-core machine; the paper's rate is `controller.algorithm.utd_ratio=10`.
+# and tabulate with `adaptive-slam summarize <sweep dir>`. SAC makes the paper's 10 gradient steps
+# per scan inline; both runs took 10 min together on the 2-core development machine while other
+# benchmarks were running (BENCHMARKS.md, section 9).
 defaults:
   - override /env: race
   - override /reward: racing
