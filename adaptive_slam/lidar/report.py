@@ -102,7 +102,7 @@ def write_plots(out: Path, rows: list[dict[str, Any]], track_xy: FloatArray) -> 
         axes[0].set(xlabel="distance along lap [m]", ylabel="score", ylim=(0, 1.05))
         axes[0].legend(fontsize=7, ncol=6)
         xy = np.array([[r["x"], r["y"]] for r in rows])
-        axes[1].plot(track_xy[:, 0], track_xy[:, 1], color="0.8", lw=3)
+        axes[1].plot(track_xy[:, 0], track_xy[:, 1], color="0.75", lw=0.8, zorder=1)
         weak = np.min(c[:, 3:5], axis=1)
         sc = axes[1].scatter(
             xy[first, 0], xy[first, 1], c=weak[first], s=3, cmap="viridis", vmin=0, vmax=1
