@@ -18,5 +18,3 @@ env:
 trainer:
   total_steps: 2050              # the standstill + about two laps of IMS at 20–54 m/s
   checkpoint_every: 0
-controller:
-  context: constrainability
