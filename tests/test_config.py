@@ -606,3 +606,17 @@ def test_slam_overrides_reach_the_pipeline(conf: Any) -> None:
     assert isinstance(env, ParamAdaptEnv)
     config = env.pipeline.config  # type: ignore[attr-defined]
     assert config.tracking.mode == "scan2scan" and config.map_filter.d_min_m == 0.2
+
+
+@pytest.mark.parametrize("experiment", options("experiment"))
+@pytest.mark.parametrize("controller", ["sac", "eigen_context"])
+def test_experiments_leave_the_context_to_the_controller(
+    conf: Any, experiment: str, controller: str
+) -> None:
+    """An experiment preset must not pin the env's context: ``controller=eigen_context`` has to
+    reach the env as the eigenvalue context in every preset that runs SAC."""
+    cfg = resolved(conf(f"experiment={experiment}", f"controller={controller}"))
+    if "context" not in cfg["env"]:
+        pytest.skip(f"{experiment}: its env has no context switch")
+    expected = "eigenvalues" if controller == "eigen_context" else "constrainability"
+    assert cfg["env"]["context"] == expected
