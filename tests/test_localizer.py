@@ -199,3 +199,19 @@ def test_planar_threshold_above_edge_threshold_is_capped(scenario: RaceScenario)
     loc = localizer_at(scenario, gt[0], gt[1], edge_threshold=0.002, planar_threshold=0.005)
     res = loc.step(scans[0])  # both inside their safe ranges; planar > edge must still run
     assert not res.skipped and res.stats["n_down"] > 0
+
+
+def test_pipeline_score_equals_the_paper_formula(scenario: RaceScenario) -> None:
+    from adaptive_slam.lidar.constrainability import constrainability_score
+
+    scans, gt = first_scans(scenario, 2)
+    loc = localizer_at(scenario, gt[0], gt[1])
+    loc.step(scans[0])
+    guess = loc.pose @ loc.delta
+    source, is_edge, _ = loc._preprocess(scans[1])
+    assert loc._submap is not None
+    plane, normals, point = loc._score_correspondences(source, is_edge, guess, loc._submap)
+    stats = loc.step(scans[1]).stats
+    np.testing.assert_allclose(
+        stats["constrainability"], constrainability_score(plane, normals, point), atol=1e-12
+    )

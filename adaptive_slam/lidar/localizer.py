@@ -39,7 +39,7 @@ from scipy.spatial.transform import Rotation
 
 from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.geometry import se3
-from adaptive_slam.lidar.constrainability import constrainability_score, normal_matrix
+from adaptive_slam.lidar.constrainability import normal_matrix, score_from_diagonal
 from adaptive_slam.lidar.features import extract_features
 from adaptive_slam.lidar.prior_map import PriorMap
 from adaptive_slam.lidar.registration import RegistrationEngine, Submap, make_engine
@@ -210,8 +210,11 @@ class AdaptiveLocalizer:
         plane_pts, plane_nrm, point_pts = self._score_correspondences(
             source, is_edge, prediction, submap
         )
-        c = constrainability_score(plane_pts, plane_nrm, point_pts)
-        eig = np.linalg.eigvalsh(normal_matrix(plane_pts, plane_nrm, point_pts))
+        # H = Σ JᵀJ once: its diagonal is exactly the paper's C^p2pl + C^p2p (so c follows from
+        # it) and its eigenvalues are the baseline context
+        hess = normal_matrix(plane_pts, plane_nrm, point_pts)
+        c = score_from_diagonal(np.diag(hess))
+        eig = np.linalg.eigvalsh(hess)
         score_ms = 1e3 * (time.perf_counter() - t_score)
         res = self.engine.align(
             source,
