@@ -11,7 +11,6 @@ still (``standstill_s``, the paper's 5 s warm start of the online learner).
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -21,9 +20,8 @@ from numpy.typing import NDArray
 from adaptive_slam.config_build import build_dataclass
 from adaptive_slam.envs.param_adapt import ParamAdaptEnv
 from adaptive_slam.envs.reward import RewardConfig
-from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig
-from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, scans_of_drive
+from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, scan_motion, scans_of_drive
 from adaptive_slam.sim.vehicle import Drive
 
 FloatArray = NDArray[np.float64]
@@ -64,16 +62,7 @@ class RaceLapSource:
         self._episode = self._episode + 1 if seed is None else seed - self.base_seed
         lap_seed = self.base_seed + self._episode
         standstill = self.standstill_s if self._episode == 0 else 0.0
-        cfg = self.scenario.config
-        drive_cfg = replace(cfg.drive, laps=1, start_standstill_s=standstill)
-        from adaptive_slam.sim.vehicle import simulate_drive
-
-        self._drive = simulate_drive(
-            self.scenario.path_xy(),
-            drive_cfg,
-            np.random.default_rng(lap_seed),
-            height_fn=self.scenario.world.smooth_height,
-        )
+        self._drive = self.scenario.drive(1, lap_seed, standstill_s=standstill)
         self._iter = scans_of_drive(self.scenario, self._drive, lap_seed)
 
     def next(self) -> tuple[Any, dict[str, Any]] | None:
@@ -99,9 +88,7 @@ class RaceLapSource:
     def initial_velocity(self) -> FloatArray:
         """Ground-truth motion over one scan period at the lap start (4×4, sensor frame)."""
         assert self._drive is not None
-        d = self._drive
-        dt = float(d.times[1] - d.times[0])
-        return se3.between(d.poses[0], d.pose_at(np.array([d.times[0] + dt]))[0])
+        return scan_motion(self._drive, 0)
 
 
 def make_race_env(

@@ -290,11 +290,15 @@ class AdaptiveLocalizer:
         span = float(times.max()) if len(times) else 0.0
         if span <= 0.0 or np.allclose(self.delta, np.eye(4)):
             return pts
-        period = span * (1.0 + 1.0 / max(len(np.unique(times)), 1))
-        tau = np.clip(times / period, 0.0, 1.0)[:, None]
+        # points share their firing times (one per column): one rotation per distinct time
+        uniq, inverse = np.unique(times, return_inverse=True)
+        period = span * (1.0 + 1.0 / len(uniq))
+        tau_u = np.clip(uniq / period, 0.0, 1.0)
         rotvec = Rotation.from_matrix(self.delta[:3, :3]).as_rotvec()
-        rot = Rotation.from_rotvec(tau * rotvec)
-        return np.asarray(rot.apply(pts)) + tau * self.delta[:3, 3]
+        rot = Rotation.from_rotvec(tau_u[:, None] * rotvec).as_matrix()[inverse]
+        tau = tau_u[inverse][:, None]
+        moved: FloatArray = np.einsum("nij,nj->ni", rot, pts) + tau * self.delta[:3, 3]
+        return moved
 
     def _update_submap(self, prediction: FloatArray) -> int:
         p = self._params

@@ -122,7 +122,7 @@ class RaceScenario:
 
     def _survey_scans(self) -> Iterator[FloatArray]:
         sv = self.config.survey
-        model = LidarModel(**{**asdict(self.model), "max_range_m": sv.max_range_m})
+        model = replace(self.model, max_range_m=sv.max_range_m)
         rng = np.random.default_rng(12345)
         s_values = np.arange(0.0, self.track.length_m, sv.spacing_m)
         for s in s_values:
@@ -130,9 +130,13 @@ class RaceScenario:
             scan = cast_scan(self.world.scene, model, pose, rng, motion_distortion=False)
             yield se3.transform_points(pose, scan.points)
 
-    def drive(self, laps: int, seed: int) -> Drive:
-        """Ground-truth drive of ``laps`` laps (speed jitter by seed)."""
-        cfg = DriveConfig(**{**asdict(self.config.drive), "laps": laps})
+    def drive(self, laps: int, seed: int, standstill_s: float | None = None) -> Drive:
+        """Ground-truth drive of ``laps`` laps (speed jitter and programme by seed);
+        ``standstill_s`` overrides the configured standstill before the start."""
+        changes: dict[str, Any] = {"laps": laps}
+        if standstill_s is not None:
+            changes["start_standstill_s"] = standstill_s
+        cfg = replace(self.config.drive, **changes)
         return simulate_drive(
             self.path_xy(), cfg, np.random.default_rng(seed), height_fn=self.world.smooth_height
         )
@@ -265,14 +269,16 @@ def _initial_localizer(
     frontend: FrontEndConfig,
     params: dict[str, float] | None,
 ) -> AdaptiveLocalizer:
-    """A localizer at the ground-truth pose of sample ``i`` with the ground-truth motion of the
-    previous sampling interval as its constant-velocity prior (initialisation only)."""
-    pose = drive.poses[i]
-    dt = float(drive.times[1] - drive.times[0])
-    nxt = drive.pose_at(np.array([drive.times[i] + dt]))[0]
-    delta = se3.between(pose, nxt)  # the current motion over one scan period
+    """A localizer at the ground-truth pose of sample ``i`` with the ground-truth motion over
+    the next scan period as its constant-velocity prior (initialisation only)."""
     cfg = frontend if params is None else replace(frontend, params=params)
-    return AdaptiveLocalizer(prior, pose, cfg, initial_velocity=delta)
+    return AdaptiveLocalizer(prior, drive.poses[i], cfg, initial_velocity=scan_motion(drive, i))
+
+
+def scan_motion(drive: Drive, i: int) -> FloatArray:
+    """Ground-truth motion over one scan period from sample ``i`` (4×4, in its sensor frame)."""
+    dt = float(drive.times[1] - drive.times[0])
+    return se3.between(drive.poses[i], drive.pose_at(np.array([drive.times[i] + dt]))[0])
 
 
 def _row(
