@@ -117,12 +117,15 @@ def run_online(
     resume: str | None,
     num_threads: int,
     progress: bool = True,
+    max_episodes: int = 0,
 ) -> dict[str, Any]:
-    """``trainer=online``: one action per scan for ``total_steps`` scans. With a ``SacConfig``
-    (controller=sac, eigen_context), :class:`~adaptive_slam.trainers.sac_online.OnlineSacTrainer`
-    learns while it acts, checkpointing into ``run_dir/checkpoints`` every ``checkpoint_every``
-    scans and at the end, or resuming from the checkpoint directory ``resume``; with ``None``
-    (controller=static) the pipeline keeps its parameters. Returns the run's summary."""
+    """``trainer=online``: one action per scan for ``total_steps`` scans, or until
+    ``max_episodes`` episodes ended (0: no limit; the paper's protocol counts laps). With a
+    ``SacConfig`` (controller=sac, eigen_context),
+    :class:`~adaptive_slam.trainers.sac_online.OnlineSacTrainer` learns while it acts,
+    checkpointing into ``run_dir/checkpoints`` every ``checkpoint_every`` scans and at the end,
+    or resuming from the checkpoint directory ``resume``; with ``None`` (controller=static) the
+    pipeline keeps its parameters. Returns the run's summary."""
     if algorithm is None:
         if resume is not None:
             raise ConfigError("trainer.resume: the static controller has no checkpoint to resume")
@@ -136,6 +139,7 @@ def run_online(
                 logger,
                 on_step=on_step,
                 summary_extra={"algorithm": "static"},
+                max_episodes=max_episodes,
             )
     from .sac_online import OnlineSacTrainer, SacConfig
 
@@ -153,7 +157,7 @@ def run_online(
     else:
         trainer = OnlineSacTrainer(env, config, logger, checkpoint_dir)
     with _progress_bar(total_steps, progress, "scans") as on_step:
-        return trainer.run(total_steps, on_step=on_step)
+        return trainer.run(total_steps, on_step=on_step, max_episodes=max_episodes)
 
 
 def run_ppo(

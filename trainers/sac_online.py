@@ -422,9 +422,15 @@ class OnlineSacTrainer:
         return _mean_reports(reports), len(reports)
 
     # --- loop ------------------------------------------------------------------------------------
-    def run(self, total_steps: int, on_step: Callable[[int], None] | None = None) -> dict[str, Any]:
+    def run(
+        self,
+        total_steps: int,
+        on_step: Callable[[int], None] | None = None,
+        max_episodes: int = 0,
+    ) -> dict[str, Any]:
         """Run until :attr:`total_steps` reaches ``total_steps`` (a global count, so a resumed
-        trainer continues where its checkpoint stopped): per scan, collect one step, then the
+        trainer continues where its checkpoint stopped) or, when ``max_episodes`` > 0, until
+        :attr:`episodes` reaches it (also global): per scan, collect one step, then the
         inline learner's ``utd_ratio`` gradient steps on average (or let the thread learner run),
         checkpoint every ``checkpoint_every`` scans and once at the end. ``on_step(total_steps)``
         is called after each scan (for a progress bar). Closes the logger with the summary, which
@@ -436,7 +442,9 @@ class OnlineSacTrainer:
         if threaded:
             self.start_learner()
         try:
-            while self.total_steps < total_steps:
+            while self.total_steps < total_steps and not (
+                max_episodes > 0 and self.episodes >= max_episodes
+            ):
                 self._check_learner()
                 self.collect(1)
                 if threaded:

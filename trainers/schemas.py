@@ -259,11 +259,12 @@ class SharedTemporalEncoderSchema:
 @dataclass
 class OnlineTrainerSchema:
     """``trainer/online``: :func:`adaptive_slam.trainers.builders.run_online`, one action per
-    scan for ``total_steps`` scans."""
+    scan for ``total_steps`` scans, or until ``max_episodes`` episodes ended (0: no limit)."""
 
     _target_: str = "adaptive_slam.trainers.builders.run_online"
     _partial_: bool = True
     total_steps: int = MISSING
+    max_episodes: int = 0
     checkpoint_every: int = MISSING
     resume: str | None = MISSING
     num_threads: int = MISSING

@@ -56,15 +56,21 @@ def run_controller(
     *,
     on_step: Callable[[int], None] | None = None,
     summary_extra: dict[str, Any] | None = None,
+    max_episodes: int = 0,
 ) -> dict[str, Any]:
-    """Step ``env`` ``total_steps`` times with ``controller``, resetting at episode ends, logging
+    """Step ``env`` ``total_steps`` times (or until ``max_episodes`` episodes ended, when
+    positive) with ``controller``, resetting at episode ends, logging
     every step (the env's ``last_info``) and episode to ``logger``, which is closed with the
     summary. Returns the summary (the logger's when given, else the loop's own totals)."""
     t0 = time.perf_counter()
     td: TensorDictBase | None = None
     episodes = episode_steps = 0
     rewards: list[float] = []
+    steps = 0
     for step in range(1, total_steps + 1):
+        if max_episodes > 0 and episodes >= max_episodes:
+            break
+        steps = step
         if td is None:
             td = env.reset()
             episode_steps = 0
@@ -97,10 +103,10 @@ def run_controller(
             on_step(step)
     wall = time.perf_counter() - t0
     summary: dict[str, Any] = {
-        "steps": total_steps,
+        "steps": steps,
         "episodes_finished": episodes,
         "mean_reward": float(np.mean(rewards)) if rewards else math.nan,
-        "env_steps_per_s": total_steps / wall if wall > 0 else math.nan,
+        "env_steps_per_s": steps / wall if wall > 0 else math.nan,
         "run_wall_time_s": wall,
         "grad_steps": 0,
         **(summary_extra or {}),

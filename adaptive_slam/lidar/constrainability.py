@@ -73,7 +73,12 @@ def constrainability_diagonal(
     in m² (normals are used as given, unit length expected), translation entries are counts (for
     unit normals). Equals ``diag(normal_matrix(...))``; zero correspondences give zeros.
     """
-    p_pl, n_pl, p_pp = _check_inputs(plane_points, plane_normals, point_points)
+    return diagonal_unchecked(*_check_inputs(plane_points, plane_normals, point_points))
+
+
+def diagonal_unchecked(p_pl: FloatArray, n_pl: FloatArray, p_pp: FloatArray) -> FloatArray:
+    """``constrainability_diagonal`` without input validation (float64 (N, 3), (N, 3), (M, 3)
+    arrays), for the per-scan hot path."""
     pxn = np.cross(p_pl, n_pl)  # p_i × n_i
     sq_pp = np.einsum("ij,ij->j", p_pp, p_pp)  # Σ_i p_i ⊙ p_i
     out = np.empty(6)
@@ -119,17 +124,26 @@ def normal_matrix(
     of the correspondences (inputs as ``constrainability_diagonal``), rows/columns ordered
     [θx θy θz tx ty tz]. The full matrix the paper avoids; used as the eigenvalue baseline and to
     check that its diagonal is the score's ``C^tot``."""
-    p_pl, n_pl, p_pp = _check_inputs(plane_points, plane_normals, point_points)
-    # n_iᵀ(−[p_i]×) = (p_i × n_i)ᵀ, so each point-to-plane row is [(p × n)ᵀ, n_iᵀ]
-    j_pl = np.concatenate([np.cross(p_pl, n_pl), n_pl], axis=1)  # (N, 6)
-    j_pp = np.zeros((len(p_pp), 3, 6))  # (M, 3, 6): [−[p]×, I3]
-    x, y, z = p_pp[:, 0], p_pp[:, 1], p_pp[:, 2]
-    # −[p]× = [[0, z, −y], [−z, 0, x], [y, −x, 0]]
-    j_pp[:, 0, 1], j_pp[:, 0, 2] = z, -y
-    j_pp[:, 1, 0], j_pp[:, 1, 2] = -z, x
-    j_pp[:, 2, 0], j_pp[:, 2, 1] = y, -x
-    j_pp[:, [0, 1, 2], [3, 4, 5]] = 1.0
-    return np.einsum("ni,nj->ij", j_pl, j_pl) + np.einsum("nki,nkj->ij", j_pp, j_pp)
+    return normal_matrix_unchecked(*_check_inputs(plane_points, plane_normals, point_points))
+
+
+def normal_matrix_unchecked(p_pl: FloatArray, n_pl: FloatArray, p_pp: FloatArray) -> FloatArray:
+    """``normal_matrix`` without input validation (float64 (N, 3), (N, 3), (M, 3) arrays), for
+    the per-scan hot path. Closed form, no (M, 3, 6) Jacobian stack: the point-to-plane rows are
+    ``[(p × n)ᵀ, nᵀ]`` (n_iᵀ(−[p_i]×) = (p_i × n_i)ᵀ); the point-to-point blocks sum to
+    ``[[Σ(|p|²I − ppᵀ), Σ[p]×], [−Σ[p]×, M·I]]``."""
+    H = np.zeros((6, 6))
+    if len(p_pl):
+        j_pl = np.concatenate([np.cross(p_pl, n_pl), n_pl], axis=1)  # (N, 6)
+        H += j_pl.T @ j_pl
+    if len(p_pp):
+        sp = p_pp.sum(axis=0)
+        H[:3, :3] += np.eye(3) * float(np.einsum("ij,ij->", p_pp, p_pp)) - p_pp.T @ p_pp
+        skew = np.array([[0.0, -sp[2], sp[1]], [sp[2], 0.0, -sp[0]], [-sp[1], sp[0], 0.0]])
+        H[:3, 3:] += skew
+        H[3:, :3] -= skew
+        H[3:, 3:] += len(p_pp) * np.eye(3)
+    return H
 
 
 def hessian_eigenvalues(

@@ -39,7 +39,11 @@ from scipy.spatial.transform import Rotation
 
 from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.geometry import se3
-from adaptive_slam.lidar.constrainability import normal_matrix, score_from_diagonal
+from adaptive_slam.lidar.constrainability import (
+    diagonal_unchecked,
+    normal_matrix_unchecked,
+    score_from_diagonal,
+)
 from adaptive_slam.lidar.features import extract_features
 from adaptive_slam.lidar.prior_map import PriorMap
 from adaptive_slam.lidar.registration import RegistrationEngine, Submap, make_engine
@@ -206,23 +210,32 @@ class AdaptiveLocalizer:
             return StepResult(self.pose.copy(), stats, skipped=True)
         submap = self._submap
         assert submap is not None
-        t_score = time.perf_counter()
-        plane_pts, plane_nrm, point_pts = self._score_correspondences(
-            source, is_edge, prediction, submap
-        )
-        # H = Σ JᵀJ once: its diagonal is exactly the paper's C^p2pl + C^p2p (so c follows from
-        # it) and its eigenvalues are the baseline context
-        hess = normal_matrix(plane_pts, plane_nrm, point_pts)
-        c = score_from_diagonal(np.diag(hess))
-        eig = np.linalg.eigvalsh(hess)
-        score_ms = 1e3 * (time.perf_counter() - t_score)
         res = self.engine.align(
             source,
             submap,
             prediction,
             p["max_correspondence_distance_m"],
             int(p["max_iterations"]),
+            edge_mask=is_edge,
         )
+        # H = Σ JᵀJ of the correspondences at the initial guess: its diagonal is exactly the
+        # paper's C^p2pl + C^p2p (so c follows from it) and its eigenvalues are the baseline
+        # context. The default engine formed it in its first iteration; for the others the
+        # pairs are formed here, which is the score's real extra cost.
+        t_score = time.perf_counter()
+        if res.initial is not None:
+            hess = res.initial.hessian
+            diagonal = np.diag(hess)
+        else:
+            plane_pts, plane_nrm, point_pts = self._score_correspondences(
+                source, is_edge, prediction, submap
+            )
+            diagonal = diagonal_unchecked(plane_pts, plane_nrm, point_pts)
+        c = score_from_diagonal(diagonal)
+        score_ms = 1e3 * (time.perf_counter() - t_score)
+        if res.initial is None:
+            hess = normal_matrix_unchecked(plane_pts, plane_nrm, point_pts)
+        eig = np.linalg.eigvalsh(hess)  # the baseline context, not part of the score's cost
         pose = _orthonormalized(res.pose)
         if not _is_rigid(pose):
             # a singular system (too few or degenerate pairs) can return a non-rigid matrix:
@@ -327,14 +340,17 @@ class AdaptiveLocalizer:
             # without bias and bounds the cost of the extra nearest-neighbour query
             keep = np.linspace(0, len(source) - 1, n_max).astype(np.int64)
             source, is_edge = source[keep], is_edge[keep]
-        world = se3.transform_points(guess, source)
-        idx, dist = submap.nearest(world)
-        ok = (idx >= 0) & (dist <= self._params["max_correspondence_distance_m"])
-        normals = submap.normals[np.clip(idx, 0, None)]
-        valid_n = np.abs(np.linalg.norm(normals, axis=1) - 1.0) < 1e-3
+        R = guess[:3, :3]
+        idx_raw, sq = submap.tree.batch_nearest_neighbor_search(
+            source @ R.T + guess[:3, 3], num_threads=submap.num_threads
+        )
+        idx = np.asarray(idx_raw, np.int64)
+        ok = (idx >= 0) & (np.asarray(sq) <= self._params["max_correspondence_distance_m"] ** 2)
+        idx_c = np.where(ok, idx, 0)
+        valid_n = submap.normal_ok[idx_c]
         plane = ok & ~is_edge & valid_n
         point = ok & (is_edge | ~valid_n)
-        plane_nrm_sensor = normals[plane] @ guess[:3, :3]  # Rᵀ n, row-wise
+        plane_nrm_sensor = submap.normals[idx_c[plane]] @ R  # Rᵀ n, row-wise
         return source[plane], plane_nrm_sensor, source[point]
 
     def _residual(self, source: FloatArray, pose: FloatArray, submap: Submap) -> tuple[float, int]:

@@ -1,11 +1,19 @@
 """Registration engines of the 3D front-end behind one interface.
 
-Both engines align a downsampled scan (sensor frame) to a :class:`Submap` (world frame) from an
-initial guess. ``small_gicp`` gives point-to-plane ICP (the racing pipeline's default, because the
-paper's residual ρ^surf is point-to-plane) and GICP; ``kiss-icp`` gives its robust point-to-point
-registration against a ``VoxelHashMap``. Neither library exposes everything the controller needs
-(correspondence counts at our threshold, the point-to-plane residual), so those are computed here
-from one nearest-neighbour query at the final pose.
+Every engine aligns a downsampled scan (sensor frame) to a :class:`Submap` (world frame) from an
+initial guess:
+
+- ``p2pl_p2p`` (the racing pipeline's default): the paper's eq. 1 — one Gauss–Newton problem with a
+  point-to-plane residual for every planar feature point and a point-to-point residual for every
+  edge feature point, correspondences re-found by small_gicp's KD-tree each iteration. Its normal
+  matrix H at the initial guess is exactly the one whose diagonal the constrainability score is,
+  so the pipeline reads c and the eigenvalue baseline from it at no extra cost;
+- ``plane_icp`` / ``gicp`` / ``icp``: small_gicp's single-residual registrations;
+- ``kiss_icp``: kiss-icp's robust point-to-point registration against a ``VoxelHashMap``.
+
+The libraries expose neither the mixed residual of eq. 1 nor their normal matrix at the initial
+guess (small_gicp reports H of its last iteration only; kiss-icp only the pose), which is why
+``p2pl_p2p`` is written here: numpy over small_gicp's C++ nearest-neighbour search.
 """
 
 from __future__ import annotations
@@ -19,9 +27,12 @@ import small_gicp
 from numpy.typing import NDArray
 
 from adaptive_slam.errors import ConfigError
+from adaptive_slam.geometry import se3
+from adaptive_slam.lidar.constrainability import normal_matrix_unchecked
 
 FloatArray = NDArray[np.float64]
-EngineName = Literal["plane_icp", "gicp", "icp", "kiss_icp"]
+EngineName = Literal["p2pl_p2p", "plane_icp", "gicp", "icp", "kiss_icp"]
+ENGINES: tuple[str, ...] = ("p2pl_p2p", "plane_icp", "gicp", "icp", "kiss_icp")
 
 
 class Submap:
@@ -36,6 +47,8 @@ class Submap:
             self.cloud, self.tree, num_neighbors=num_neighbors, num_threads=num_threads
         )
         self.normals = np.asarray(self.cloud.normals())[:, :3].copy()
+        # small_gicp leaves a zero normal where the neighbourhood is degenerate
+        self.normal_ok = np.abs(np.linalg.norm(self.normals, axis=1) - 1.0) < 1e-3
         self._kiss_map: object | None = None
         self.num_threads = num_threads
 
@@ -61,19 +74,33 @@ class Submap:
 
 
 @dataclass
+class InitialLinearization:
+    """The normal matrix ``H = Σ JᵀJ`` (6, 6; rows [θx θy θz tx ty tz], sensor frame) of the
+    correspondences formed at the initial guess, before any update, with their numbers: ``n_plane``
+    point-to-plane and ``n_point`` point-to-point pairs. ``diag(H)`` is the paper's ``C^tot``."""
+
+    hessian: FloatArray
+    n_plane: int
+    n_point: int
+
+
+@dataclass
 class AlignResult:
     """One registration: pose (4×4, sensor → world), iterations (−1 when the engine does not
-    report them), whether it converged, and the engine's wall time in milliseconds."""
+    report them), whether it converged, the engine's wall time in milliseconds and, for engines
+    that form it, the linearization at the initial guess."""
 
     pose: FloatArray
     iterations: int
     converged: bool
     time_ms: float
+    initial: InitialLinearization | None = None
 
 
 class RegistrationEngine(Protocol):
     """``align(source_sensor, submap, initial_guess, max_correspondence_distance_m,
-    max_iterations) -> AlignResult``."""
+    max_iterations, edge_mask=None) -> AlignResult``; ``edge_mask`` (N,) marks the source points
+    that are edge features (engines with one residual type ignore it)."""
 
     name: str
 
@@ -84,7 +111,114 @@ class RegistrationEngine(Protocol):
         initial_guess: FloatArray,
         max_correspondence_distance_m: float,
         max_iterations: int,
+        edge_mask: NDArray[np.bool_] | None = None,
     ) -> AlignResult: ...
+
+
+class PlanePointGnEngine:
+    """Gauss–Newton on the paper's eq. 1: ``Σ_planar (n_iᵀ(R p_i + t − q_i))² + Σ_edge
+    ‖R p_i + t − q_i‖²`` with the right perturbation ``T ← T·Exp([ω; v])``, so each Jacobian is
+    the paper's sensor-frame ``J^p2pl = [(p × n_s)ᵀ, n_sᵀ]`` (``n_s = Rᵀ n``) and
+    ``J^p2p = [−[p]×, I]``.
+
+    Each iteration: one small_gicp KD-tree query for all source points; pairs farther than the
+    correspondence distance are dropped; a planar point whose map neighbour has no valid normal
+    becomes a point-to-point pair. The step solves ``(H + λ·diag(H)) ξ = −b`` (λ = ``damping``, a
+    light Levenberg–Marquardt term, as small_gicp's optimiser, that keeps a direction the scene
+    does not constrain at the guess instead of letting noise move it); convergence as small_gicp:
+    rotation step < ``rotation_eps`` rad and translation step < ``translation_eps`` m."""
+
+    name = "p2pl_p2p"
+
+    def __init__(
+        self,
+        num_threads: int = 1,
+        damping: float = 1e-3,
+        rotation_eps: float = 0.1 * np.pi / 180.0,
+        translation_eps: float = 1e-3,
+    ) -> None:
+        self.num_threads = num_threads
+        self.damping = damping
+        self.rotation_eps = rotation_eps
+        self.translation_eps = translation_eps
+
+    def align(
+        self,
+        source: FloatArray,
+        submap: Submap,
+        initial_guess: FloatArray,
+        max_correspondence_distance_m: float,
+        max_iterations: int,
+        edge_mask: NDArray[np.bool_] | None = None,
+    ) -> AlignResult:
+        start = time.perf_counter()
+        src = np.ascontiguousarray(source, dtype=np.float64)
+        edge = np.zeros(len(src), bool) if edge_mask is None else np.asarray(edge_mask, bool)
+        if edge.shape != (len(src),):
+            raise ValueError(f"edge_mask has shape {edge.shape}, expected ({len(src)},)")
+        pose = np.array(initial_guess, dtype=np.float64)
+        normal_ok = submap.normal_ok
+        max_sq = float(max_correspondence_distance_m) ** 2
+        initial: InitialLinearization | None = None
+        converged, iterations = False, 0
+        for it in range(max(int(max_iterations), 1)):
+            R, t = pose[:3, :3], pose[:3, 3]
+            world = src @ R.T + t
+            idx_raw, sq = submap.tree.batch_nearest_neighbor_search(
+                world, num_threads=self.num_threads
+            )
+            idx = np.asarray(idx_raw, np.int64)
+            ok = (idx >= 0) & (np.asarray(sq) <= max_sq)
+            idx_c = np.where(ok, idx, 0)
+            plane = ok & ~edge & normal_ok[idx_c]
+            point = ok & ~plane
+            H, b = _plane_point_system(src, world, submap, idx_c, plane, point, R)
+            if initial is None:
+                initial = InitialLinearization(H.copy(), int(plane.sum()), int(point.sum()))
+            iterations = it + 1
+            if not (plane.any() or point.any()):
+                break
+            damped = H + self.damping * np.diag(np.diag(H)) + 1e-9 * np.eye(6)
+            try:
+                xi = -np.linalg.solve(damped, b)
+            except np.linalg.LinAlgError:
+                break
+            pose = pose @ se3.exp_se3(xi)
+            if (
+                np.linalg.norm(xi[:3]) < self.rotation_eps
+                and np.linalg.norm(xi[3:]) < self.translation_eps
+            ):
+                converged = True
+                break
+        elapsed = 1e3 * (time.perf_counter() - start)
+        return AlignResult(pose, iterations, converged, elapsed, initial)
+
+
+def _plane_point_system(
+    src: FloatArray,
+    world: FloatArray,
+    submap: Submap,
+    idx: NDArray[np.int64],
+    plane: NDArray[np.bool_],
+    point: NDArray[np.bool_],
+    R: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """``H = Σ JᵀJ`` and ``b = Σ Jᵀr`` (sensor-frame Jacobians, see ``PlanePointGnEngine``)."""
+    n_s = submap.normals[idx[plane]] @ R  # Rᵀ n, row-wise
+    p_pl, p_pp = src[plane], src[point]
+    H = normal_matrix_unchecked(p_pl, n_s, p_pp)
+    b = np.zeros(6)
+    if len(p_pl):
+        q, n = submap.points[idx[plane]], submap.normals[idx[plane]]
+        r = np.einsum("ij,ij->i", world[plane] - q, n)
+        b[:3] += np.cross(p_pl, n_s).T @ r
+        b[3:] += n_s.T @ r
+    if len(p_pp):
+        # Jᵀr of J = [−[p]×, I]: [Σ p × r_s, Σ r_s] with r_s = Rᵀ r
+        r_s = (world[point] - submap.points[idx[point]]) @ R
+        b[:3] += np.cross(p_pp, r_s).sum(axis=0)
+        b[3:] += r_s.sum(axis=0)
+    return H, b
 
 
 class SmallGicpEngine:
@@ -104,6 +238,7 @@ class SmallGicpEngine:
         initial_guess: FloatArray,
         max_correspondence_distance_m: float,
         max_iterations: int,
+        edge_mask: NDArray[np.bool_] | None = None,
     ) -> AlignResult:
         start = time.perf_counter()
         cloud = small_gicp.PointCloud(np.ascontiguousarray(source, dtype=np.float64))
@@ -149,6 +284,7 @@ class KissIcpEngine:
         initial_guess: FloatArray,
         max_correspondence_distance_m: float,
         max_iterations: int,
+        edge_mask: NDArray[np.bool_] | None = None,
     ) -> AlignResult:
         start = time.perf_counter()
         if self._reg is None or self._max_iter != int(max_iterations):
@@ -168,10 +304,13 @@ class KissIcpEngine:
 
 
 def make_engine(name: str, num_threads: int = 1) -> RegistrationEngine:
-    """Engine by name: ``plane_icp`` (default), ``gicp``, ``icp`` (small_gicp) or ``kiss_icp``."""
+    """Engine by name: ``p2pl_p2p`` (default), ``plane_icp``, ``gicp``, ``icp`` (small_gicp) or
+    ``kiss_icp``."""
+    if name == "p2pl_p2p":
+        return PlanePointGnEngine(num_threads=num_threads)
     if name in ("plane_icp", "gicp", "icp"):
         engine: RegistrationEngine = SmallGicpEngine(name, num_threads)  # type: ignore[arg-type]
         return engine
     if name == "kiss_icp":
         return KissIcpEngine(num_threads=num_threads)
-    raise ConfigError(f"registration engine {name!r}: use plane_icp, gicp, icp or kiss_icp")
+    raise ConfigError(f"registration engine {name!r}: use one of {', '.join(ENGINES)}")
