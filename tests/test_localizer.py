@@ -215,3 +215,65 @@ def test_pipeline_score_equals_the_paper_formula(scenario: RaceScenario) -> None
     np.testing.assert_allclose(
         stats["constrainability"], constrainability_score(plane, normals, point), atol=1e-12
     )
+
+
+def test_plane_point_engine_recovers_a_known_transform() -> None:
+    # eq. 1 on a cluttered scene (boxes on a ground plane): planar points point-to-plane, the
+    # rest point-to-point; the known offset is recovered and H at the guess is the paper's
+    from adaptive_slam.lidar.constrainability import normal_matrix
+    from adaptive_slam.lidar.registration import PlanePointGnEngine, Submap
+
+    rng = np.random.default_rng(0)
+    faces = []
+    for _ in range(150):
+        centre = np.r_[rng.uniform(-25, 25, 2), rng.uniform(0.5, 2.0)]
+        f = rng.uniform(-0.5, 0.5, (150, 3))
+        axis = rng.integers(0, 3, 150)
+        f[np.arange(150), axis] = np.sign(f[np.arange(150), axis]) * 0.5
+        faces.append(centre + f * rng.uniform(0.5, 2.0, 3))
+    ground = np.c_[rng.uniform(-30, 30, (8000, 2)), np.zeros(8000)]
+    world = np.vstack([*faces, ground])
+    submap = Submap(world)
+    truth = se3.from_xyz_ypr([0.25, -0.15, 0.03], 0.02, 0.01, -0.005)
+    pick = rng.choice(len(world), 2500, replace=False)
+    source = se3.transform_points(se3.inverse(truth), world[pick] + rng.normal(0, 0.005, (2500, 3)))
+    edge = rng.random(2500) < 0.2
+    res = PlanePointGnEngine().align(source, submap, np.eye(4), 1.0, 30, edge_mask=edge)
+    assert res.converged and res.iterations < 30
+    assert se3.translation_error(res.pose, truth) < 5e-3
+    assert np.degrees(se3.rotation_error_rad(res.pose, truth)) < 0.05
+    # the first linearization is H of the pairs formed at the guess (identity here)
+    assert res.initial is not None
+    idx, dist = submap.nearest(source)
+    ok = dist <= 1.0
+    plane = ok & ~edge & submap.normal_ok[idx]
+    point = ok & ~plane
+    np.testing.assert_allclose(
+        res.initial.hessian,
+        normal_matrix(source[plane], submap.normals[idx[plane]], source[point]),
+        rtol=1e-10,
+        atol=1e-8,
+    )
+    assert (res.initial.n_plane, res.initial.n_point) == (int(plane.sum()), int(point.sum()))
+    with pytest.raises(ValueError, match="edge_mask"):
+        PlanePointGnEngine().align(source, submap, np.eye(4), 1.0, 5, edge_mask=edge[:10])
+
+
+def test_plane_point_engine_in_the_pipeline(scenario: RaceScenario) -> None:
+    # the pipeline reads c from the engine's own H at the guess: the paper's formula on the
+    # pairs formed at the prediction from every downsampled point
+    from adaptive_slam.lidar.constrainability import constrainability_score
+
+    scans, gt = first_scans(scenario, 3)
+    cfg = FrontEndConfig(engine="p2pl_p2p", score_max_points=0)
+    loc = AdaptiveLocalizer(scenario.prior_map(), gt[0], cfg, se3.between(gt[0], gt[1]))
+    loc.step(scans[0])
+    guess = loc.pose @ loc.delta
+    source, is_edge, _ = loc._preprocess(scans[1])
+    assert loc._submap is not None
+    plane, normals, point = loc._score_correspondences(source, is_edge, guess, loc._submap)
+    res = loc.step(scans[1])
+    np.testing.assert_allclose(
+        res.stats["constrainability"], constrainability_score(plane, normals, point), atol=1e-9
+    )
+    assert se3.translation_error(res.pose, gt[1]) < 0.1

@@ -22,6 +22,7 @@ from adaptive_slam.trainers import (
     StaticController,
     atomic_dir,
     flatten_row,
+    run_controller,
     run_static,
 )
 
@@ -273,3 +274,22 @@ def test_atomic_dir_keeps_the_old_checkpoint_on_failure(tmp_path: Path) -> None:
         (tmp / "b.txt").write_text("three")
     assert sorted(p.name for p in target.iterdir()) == ["b.txt"]
     assert [p.name for p in tmp_path.iterdir()] == ["ckpt"]  # no temp dirs left
+
+
+def test_max_episodes_stops_both_loops(tmp_path: Path) -> None:
+    # episodes of 12 scans: the static loop and the SAC loop stop when the 2nd episode ends,
+    # long before total_steps (the paper's protocol counts laps, not scans)
+    summary = run_controller(
+        _slam_env(max_scans=12),
+        StaticController(_slam_env(max_scans=12)),
+        1000,
+        RunLogger(tmp_path / "static", plots=False),
+        max_episodes=2,
+    )
+    # 12 scans make 11 steps (the reset consumes the first)
+    assert summary["steps"] == 22 and summary["episodes_finished"] == 2
+    episodes = _read_csv(tmp_path / "static" / "episodes.csv")
+    assert [int(r["end_step"]) for r in episodes] == [11, 22]
+    trainer = OnlineSacTrainer(_slam_env(max_scans=12), _sac_config())
+    sac = trainer.run(1000, max_episodes=2)
+    assert trainer.episodes == 2 and trainer.total_steps == 22 and sac["total_steps"] == 22
