@@ -3,13 +3,19 @@
 Every engine aligns a downsampled scan (sensor frame) to a :class:`Submap` (world frame) from an
 initial guess:
 
-- ``p2pl_p2p`` (the racing pipeline's default): the paper's eq. 1 — one Gauss–Newton problem with a
-  point-to-plane residual for every planar feature point and a point-to-point residual for every
-  edge feature point, correspondences re-found by small_gicp's KD-tree each iteration. Its normal
-  matrix H at the initial guess is exactly the one whose diagonal the constrainability score is,
-  so the pipeline reads c and the eigenvalue baseline from it at no extra cost;
-- ``plane_icp`` / ``gicp`` / ``icp``: small_gicp's single-residual registrations;
+- ``gicp`` (the racing pipeline's default), ``plane_icp``, ``icp``: small_gicp's registrations;
+- ``p2pl_p2p``: the paper's eq. 1 — one Gauss–Newton problem with a point-to-plane residual for
+  every planar feature point and a point-to-point residual for every edge feature point,
+  correspondences re-found by small_gicp's KD-tree each iteration. Its normal matrix H at the
+  initial guess is exactly the one whose diagonal the constrainability score is, so the pipeline
+  reads c and the eigenvalue baseline from it at no extra cost;
 - ``kiss_icp``: kiss-icp's robust point-to-point registration against a ``VoxelHashMap``.
+
+Why GICP is the default although the paper's residual is point-to-plane
+(``python benchmarks/engines.py``, BENCHMARKS.md section 6): on the default IMS race every other
+engine lost the walled start straight, where the car accelerates, within 17–39 scans (77–173 m)
+under both static configurations, while GICP held the first 300 scans under both. The reported
+residual ρ is point-to-plane whatever the engine.
 
 The libraries expose neither the mixed residual of eq. 1 nor their normal matrix at the initial
 guess (small_gicp reports H of its last iteration only; kiss-icp only the pose), which is why
