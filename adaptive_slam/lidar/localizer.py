@@ -12,10 +12,12 @@ One scan, in order (the stage each parameter acts on in brackets):
 4. online submap — the prior map cropped around the predicted pose with radius
    ``max_range_m`` + margin, rebuilt when ``map_update_interval`` scans have passed AND the car
    moved ``keyframe_spacing_m`` since the last rebuild (normals/covariances recomputed: real cost);
-5. constrainability score c from the correspondences at the initial guess (planar points →
-   point-to-plane, edge points → point-to-point) and the eigenvalues of H = JᵀJ;
-6. registration (``max_correspondence_distance_m`` = the local-map search radius,
-   ``max_iterations``) by point-to-plane ICP (default) / GICP / kiss-icp;
+5. registration (``max_correspondence_distance_m`` = the local-map search radius,
+   ``max_iterations``) by GICP (default; see ``registration`` for why) / point-to-plane ICP /
+   the paper's mixed point-to-plane + point-to-point Gauss–Newton / kiss-icp;
+6. constrainability score c from the correspondences at the initial guess (planar points →
+   point-to-plane, edge points → point-to-point; formed here, or taken from the ``p2pl_p2p``
+   engine's first iteration, which forms exactly these) and the eigenvalues of H = JᵀJ;
 7. stats: ρ (mean |point-to-plane residual| at the final pose), ``n_match`` (pairs within the
    search radius), time, compute cost, health.
 

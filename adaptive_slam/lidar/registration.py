@@ -310,8 +310,8 @@ class KissIcpEngine:
 
 
 def make_engine(name: str, num_threads: int = 1) -> RegistrationEngine:
-    """Engine by name: ``p2pl_p2p`` (default), ``plane_icp``, ``gicp``, ``icp`` (small_gicp) or
-    ``kiss_icp``."""
+    """Engine by name: ``gicp`` (the front-end's default), ``plane_icp``, ``icp`` (small_gicp),
+    ``p2pl_p2p`` (the paper's eq. 1) or ``kiss_icp``."""
     if name == "p2pl_p2p":
         return PlanePointGnEngine(num_threads=num_threads)
     if name in ("plane_icp", "gicp", "icp"):
