@@ -302,6 +302,33 @@ def test_hallway_scan2map_with_loop_closure(
     assert np.hypot(*traj[-1, :2]) < 0.12 + 0.05
 
 
+def test_loop_closure_adds_its_submap_to_the_local_map(hallway: SimulatedRun) -> None:
+    # two runs in lockstep are identical until the first closure; there, tracking with the loop's
+    # submap aligns the next scans to the old keyframes too, the other run to the recent ones alone
+    on = Slam2D(Slam2DConfig())
+    off_config = Slam2DConfig()
+    off = Slam2D(
+        replace(off_config, loop_closure=replace(off_config.loop_closure, track_loop_submaps=False))
+    )
+    for scan in hallway.scans:
+        closed = bool(on.step(scan).stats.get("loop_closed"))
+        off.step(scan)
+        if closed:
+            break
+    else:
+        pytest.fail("no loop closure on the hallway run")
+    np.testing.assert_allclose(on.graph.poses, off.graph.poses)
+    cand, kf, _ = on.graph.loops[-1]
+    window = on.config.tracking.local_map_keyframes
+    assert kf == len(on.keyframes) - 1 and cand < kf - window  # the candidate is not in the window
+    assert len(on.local_map()) > len(off.local_map())
+    old = se2.transform_points(on.graph.poses[cand], on.keyframes[cand].points)
+    d_on = np.median(cKDTree(on.local_map()).query(old)[0])
+    d_off = np.median(cKDTree(off.local_map()).query(old)[0])
+    assert d_on <= on.config.tracking.local_map_voxel_m  # the old keyframe is in the local map
+    assert d_on < d_off
+
+
 def test_hallway_global_map_is_filtered(scan2map_run: HallwayResult) -> None:
     gmap = scan2map_run.slam.global_map()
     assert gmap.ndim == 2 and gmap.shape[1] == 2 and len(gmap) > 200

@@ -28,6 +28,7 @@ from adaptive_slam.trainers import (
 
 from adaptive_slam.envs import ParamAdaptEnv, RewardConfig, SimulatedHallwaySource
 from adaptive_slam.envs.keyframe_gate import KeyframeGateEnv
+from adaptive_slam.errors import ConfigError
 from adaptive_slam.slam2d.pipeline import Slam2D
 
 # 2D: a scan has ~360 points and an ICP takes ~1 ms (as tests/test_envs.py)
@@ -60,6 +61,8 @@ def _sac_config(**overrides: Any) -> SacConfig:
     base: dict[str, Any] = {
         "batch_size": 16,
         "warm_start_steps": 8,
+        "warm_start_action": "zero",
+        "learning_starts": 16,
         "hidden": (32, 32),
         "utd_ratio": 2.5,
         "seed": 3,
@@ -78,7 +81,8 @@ def test_sac_inline_run_warm_start_and_logs(tmp_path: Path) -> None:
     logger = RunLogger(tmp_path / "run")
     trainer = OnlineSacTrainer(_slam_env(), _sac_config(), logger, tmp_path / "ckpt")
     summary = trainer.run(30)
-    # updates begin once 8 warm-start scans AND 16 transitions are in: scans 16..30, 2.5 each
+    # zero-action warm start: updates begin once its 8 scans AND 16 transitions are in:
+    # scans 16..30, 2.5 each
     assert trainer.grad_steps == int(15 * 2.5) == summary["grad_steps"]
     updates = _read_csv(tmp_path / "run" / "updates.csv")
     assert min(int(r["step"]) for r in updates) == 16
@@ -274,6 +278,23 @@ def test_atomic_dir_keeps_the_old_checkpoint_on_failure(tmp_path: Path) -> None:
         (tmp / "b.txt").write_text("three")
     assert sorted(p.name for p in target.iterdir()) == ["b.txt"]
     assert [p.name for p in tmp_path.iterdir()] == ["ckpt"]  # no temp dirs left
+
+
+def test_sac_paper_warm_start_learns_from_policy_actions(tmp_path: Path) -> None:
+    # the paper's warm start: the policy acts while standing still and learning begins after
+    # learning_starts transitions (batches drawn with replacement), not after a full batch
+    config = _sac_config(warm_start_action="policy", learning_starts=4, batch_size=64)
+    trainer = OnlineSacTrainer(_slam_env(), config, RunLogger(tmp_path / "run", plots=False))
+    trainer.run(12)
+    assert trainer.grad_steps == int(9 * 2.5)  # scans 4..12
+    steps = _read_csv(tmp_path / "run" / "steps.csv")
+    assert {r["phase"] for r in steps[:8]} == {"warm_start"}
+    assert any(float(r["action_0"]) != 0.0 for r in steps[:8])
+    assert len({r["params.max_correspondence_distance_m"] for r in steps[:8]}) > 1
+    with pytest.raises(ConfigError, match="warm_start_action"):
+        _sac_config(warm_start_action="none")
+    with pytest.raises(ConfigError, match="learning_starts"):
+        _sac_config(learning_starts=0)
 
 
 def test_max_episodes_stops_both_loops(tmp_path: Path) -> None:

@@ -9,10 +9,13 @@ accumulates), fully deterministic for a given seed — or ``"thread"`` — a bac
 updates continuously from the buffer and publishes the actor's weights to the acting copy every
 ``publish_every`` gradient steps, which is how the paper deploys it but not bit-reproducible
 (the interleaving of the two threads decides which weights act on which scan and which transitions
-a batch can contain). A warm start mirrors the paper's 5 s standstill at 10 Hz: the first
-``warm_start_steps`` scans are processed with the zero action (parameters stay put) and only fill
-the buffer; no gradient step happens before ``warm_start_steps`` scans AND ``batch_size``
-transitions.
+a batch can contain). A warm start mirrors the paper's 5 s standstill at 10 Hz ("a 5-second warm
+start while the car is stationary to expose the agent to a fixed local scene, allowing it to
+improve from early policy-driven interactions"): during the first ``warm_start_steps`` scans the
+policy acts (``warm_start_action="policy"``, the paper) or the parameters stay put
+(``"zero"``), and gradient steps begin once ``learning_starts`` transitions are stored — batches
+are drawn with replacement, so learning starts within the standstill, long before the buffer
+holds ``batch_size`` transitions (with ``"zero"`` it waits for the end of the warm start).
 """
 
 from __future__ import annotations
@@ -76,8 +79,10 @@ class SacConfig:
     string is accepted, for command lines). ``utd_ratio``: gradient steps per scan (the paper's
     100 Hz updates vs 10 Hz scans → 10); ``learner``: ``"inline"`` (deterministic) or ``"thread"``
     (asynchronous, see the module docstring), ``publish_every``: the thread learner's gradient
-    steps between weight copies to the acting actor. ``warm_start_steps`` zero-action scans first,
-    then ``random_steps`` uniformly random actions, then the policy. ``deterministic_eval``: act
+    steps between weight copies to the acting actor. ``warm_start_steps`` scans of warm start
+    first (the policy acts, or zeros with ``warm_start_action="zero"``), then ``random_steps``
+    uniformly random actions, then the policy; ``learning_starts``: stored transitions before the
+    first gradient step (see the module docstring). ``deterministic_eval``: act
     with the policy's deterministic action (the squashed mean) during :meth:`OnlineSacTrainer.run`
     too — a deployment that still learns but does not explore; :meth:`OnlineSacTrainer.evaluate`
     is always deterministic. ``checkpoint_every`` scans (0: only at the end of ``run``; needs a
@@ -100,6 +105,8 @@ class SacConfig:
     learner: Literal["inline", "thread"] = "inline"
     publish_every: int = 1
     warm_start_steps: int = 50
+    warm_start_action: Literal["policy", "zero"] = "policy"
+    learning_starts: int = 10
     random_steps: int = 0
     deterministic_eval: bool = False
     seed: int = 0
@@ -114,6 +121,12 @@ class SacConfig:
         for name in ("batch_size", "buffer_size", "publish_every"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"sac.{name} must be >= 1, got {getattr(self, name)}")
+        if self.warm_start_action not in ("policy", "zero"):
+            raise ConfigError(
+                f"sac.warm_start_action must be 'policy' or 'zero', got {self.warm_start_action!r}"
+            )
+        if self.learning_starts < 1:
+            raise ConfigError(f"sac.learning_starts must be >= 1, got {self.learning_starts}")
         for name in ("warm_start_steps", "random_steps", "checkpoint_every"):
             if int(getattr(self, name)) < 0:
                 raise ConfigError(f"sac.{name} must be >= 0, got {getattr(self, name)}")
@@ -242,7 +255,7 @@ class OnlineSacTrainer:
     # --- acting ----------------------------------------------------------------------------------
     @property
     def phase(self) -> str:
-        """``"warm_start"`` (zero action), ``"random"`` or ``"policy"`` for the next scan."""
+        """``"warm_start"``, ``"random"`` or ``"policy"`` for the next scan."""
         cfg = self.config
         if self.total_steps < cfg.warm_start_steps:
             return "warm_start"
@@ -259,9 +272,9 @@ class OnlineSacTrainer:
 
     def act(self, td: TensorDictBase) -> TensorDictBase:
         """Write the next scan's ``"action"`` into ``td`` following the schedule (:attr:`phase`):
-        zeros during the warm start, uniform-random actions, then the policy."""
+        the policy (or zeros) during the warm start, uniform-random actions, then the policy."""
         phase = self.phase
-        if phase == "warm_start":
+        if phase == "warm_start" and self.config.warm_start_action == "zero":
             td.set("action", self.action_spec.zero())
             return td
         if phase == "random":
@@ -325,11 +338,12 @@ class OnlineSacTrainer:
 
     # --- update ----------------------------------------------------------------------------------
     def can_update(self) -> bool:
-        """Past the warm start and at least one batch of transitions in the buffer."""
-        return (
-            self.total_steps >= self.config.warm_start_steps
-            and len(self.rb) >= self.config.batch_size
-        )
+        """``learning_starts`` transitions stored (and, with a zero-action warm start, past
+        it): batches are sampled with replacement, so fewer than ``batch_size`` suffice."""
+        cfg = self.config
+        if cfg.warm_start_action == "zero" and self.total_steps < cfg.warm_start_steps:
+            return False
+        return len(self.rb) >= cfg.learning_starts
 
     def _grad_step(self) -> dict[str, float]:
         t0 = time.perf_counter()

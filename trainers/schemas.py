@@ -189,6 +189,8 @@ class SacAlgorithmSchema:
     learner: Learner = MISSING
     publish_every: int = MISSING
     warm_start_steps: int = MISSING
+    warm_start_action: str = MISSING
+    learning_starts: int = MISSING
     random_steps: int = MISSING
     deterministic_eval: bool = MISSING
     loss_function: str = MISSING

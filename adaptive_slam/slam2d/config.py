@@ -21,7 +21,8 @@ class TrackingConfig:
 
     ``variant``: the ICP matcher (``svd``, ``gn_p2p``, ``gn_p2pl``). ``mode``: ``scan2scan`` (the
     paper: align each scan to the previous one) or ``scan2map`` (align to a local map of the last
-    ``local_map_keyframes`` keyframes, thinned to ``local_map_voxel_m``). A match is *good* when at
+    ``local_map_keyframes`` keyframes, thinned to ``local_map_voxel_m``, plus the old keyframes
+    of ``LoopClosureConfig.track_loop_submaps``). A match is *good* when at
     least ``min_inlier_ratio`` (``None``: 0.9 in scan-to-map, 0.6 in scan-to-scan, where a single
     previous scan overlaps less) of the scan's points lie within ``inlier_distance_m`` of the target
     after alignment; otherwise the correlative matcher searches a window around the prediction and
@@ -94,7 +95,12 @@ class LoopClosureConfig:
     ``max_correction_m + correction_m_per_m·d`` and ``max_correction_rad + correction_rad_per_m·d``
     for a path of d metres between the two keyframes. After optimisation, a closure whose edge the
     graph still violates by more than ``max_residual_m`` / ``max_residual_rad`` is removed again. At
-    most one closure is attempted every ``attempt_every`` keyframes."""
+    most one closure is attempted every ``attempt_every`` keyframes. With ``track_loop_submaps``,
+    scan-to-map tracking also aligns to the verification submap of every closure whose new keyframe
+    is still among the local map's keyframes: on a revisit the scan sees what those old keyframes
+    mapped, and the recent keyframes alone can fit a symmetric place equally well at a wrong pose
+    (Intel: an 86° wrong fallback match right after a closure, with loop closure otherwise 0.08 m
+    ATE)."""
 
     enabled: bool | None = None
     search_radius_m: float = 5.0
@@ -112,6 +118,7 @@ class LoopClosureConfig:
     correction_rad_per_m: float = 0.005
     max_residual_m: float = 0.3
     max_residual_rad: float = 0.05
+    track_loop_submaps: bool = True
 
 
 @dataclass(frozen=True)

@@ -316,7 +316,8 @@ class Slam2D:
         return pts
 
     def local_map(self) -> FloatArray:
-        """The current local map points (N, 2) used by scan-to-map tracking."""
+        """The current local map points (N, 2) used by scan-to-map tracking: the last
+        ``local_map_keyframes`` keyframes and the submaps of the loop closures made among them."""
         return np.zeros((0, 2)) if self._local is None else self._local.points
 
     # --- internals -----------------------------------------------------------------------------
@@ -547,12 +548,27 @@ class Slam2D:
         t = self.config.tracking
         first = max(0, len(self.keyframes) - t.local_map_keyframes)
         poses = self.graph.poses
-        parts = [
-            se2.transform_points(poses[i], self.keyframes[i].points)
-            for i in range(first, len(self.keyframes))
-        ]
+        ids = set(range(first, len(self.keyframes)))
+        ids.update(self._loop_submap_ids(first))
+        parts = [se2.transform_points(poses[i], self.keyframes[i].points) for i in sorted(ids)]
         pts = voxel_downsample(np.vstack(parts), t.local_map_voxel_m)
         self._local = TargetCloud(pts, t.icp.normal_neighbours)
+
+    def _loop_submap_ids(self, first: int) -> list[int]:
+        """Old keyframes that loop closures tie to the local window (keyframes ``first`` on):
+        the verification submap (the candidate and its ``submap_half_width`` neighbours) of every
+        closure whose new keyframe is still in the window. The graph has just made them consistent
+        with the current keyframes, and a revisit sees what they mapped; tracking against the
+        recent keyframes alone can find two near-equal fits in a symmetric place."""
+        lc = self.config.loop_closure
+        if not lc.track_loop_submaps:
+            return []
+        out: list[int] = []
+        for i, j, _ in self.graph.loops:
+            if j >= first:
+                lo = max(0, i - lc.submap_half_width)
+                out.extend(range(lo, min(first, i + lc.submap_half_width + 1)))
+        return out
 
     def loop_candidates(
         self, pose: FloatArray, kf: int | None = None

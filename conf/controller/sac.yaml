@@ -26,7 +26,9 @@ controller:
     utd_ratio: 10.0              # gradient steps per scan (the paper: 100 Hz updates, 10 Hz scans)
     learner: inline              # inline (deterministic) | thread (asynchronous, as deployed)
     publish_every: 1             # thread learner: gradient steps between weight copies
-    warm_start_steps: 50         # zero-action scans first (the paper's 5 s standstill at 10 Hz)
+    warm_start_steps: 50         # the paper's 5 s standstill at 10 Hz ...
+    warm_start_action: policy    # ... with policy-driven interactions (the paper) | zero
+    learning_starts: 10          # transitions before the first gradient step (sampled with replacement)
     random_steps: 0              # then uniformly random actions
     deterministic_eval: false
     loss_function: l2
