@@ -77,6 +77,7 @@ slam:
     correction_rad_per_m: 0.005
     max_residual_m: 0.3
     max_residual_rad: 0.05
+    track_loop_submaps: true     # scan-to-map also aligns to the submaps of recent closures
   pose_graph:
     odom_sigma_xy_m: 0.05
     odom_sigma_theta_rad: 0.01

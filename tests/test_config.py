@@ -439,8 +439,9 @@ def test_smoke_run_on_slam2d_params(tmp_path: Path, controller: str, capsys: Any
         assert summary["grad_steps"] == 0 and np.ptp(params, axis=0).max() == 0.0
         assert not (tmp_path / "checkpoints").exists()
     else:
-        # updates start once warm_start_steps (4) scans and batch_size (8) transitions are in
-        assert summary["grad_steps"] == 20 - 8 + 1 and len(_rows(tmp_path / "updates.csv")) > 0
+        # updates start once learning_starts (4) transitions are in (batches are drawn with
+        # replacement, so before batch_size (8) transitions): one per scan from scan 4
+        assert summary["grad_steps"] == 20 - 4 + 1 and len(_rows(tmp_path / "updates.csv")) > 0
         assert np.ptp(params, axis=0).max() > 0.0  # the random / learned actions moved them
         assert {p.name for p in (tmp_path / "checkpoints").iterdir()} >= {
             "step_0000010",

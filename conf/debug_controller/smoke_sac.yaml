@@ -7,6 +7,7 @@ controller:
     hidden: [16, 16]
     utd_ratio: 1.0
     warm_start_steps: 4
+    learning_starts: 4
     random_steps: 4
 trainer:
   total_steps: 20
