@@ -343,24 +343,17 @@ class AdaptiveLocalizer:
             keep = np.linspace(0, len(source) - 1, n_max).astype(np.int64)
             source, is_edge = source[keep], is_edge[keep]
         R = guess[:3, :3]
-        idx_raw, sq = submap.tree.batch_nearest_neighbor_search(
-            source @ R.T + guess[:3, 3], num_threads=submap.num_threads
+        idx, _, plane, point = submap.pairs(
+            source @ R.T + guess[:3, 3], self._params["max_correspondence_distance_m"], is_edge
         )
-        idx = np.asarray(idx_raw, np.int64)
-        ok = (idx >= 0) & (np.asarray(sq) <= self._params["max_correspondence_distance_m"] ** 2)
-        idx_c = np.where(ok, idx, 0)
-        valid_n = submap.normal_ok[idx_c]
-        plane = ok & ~is_edge & valid_n
-        point = ok & (is_edge | ~valid_n)
-        plane_nrm_sensor = submap.normals[idx_c[plane]] @ R  # Rᵀ n, row-wise
+        plane_nrm_sensor = submap.normals[idx[plane]] @ R  # Rᵀ n, row-wise
         return source[plane], plane_nrm_sensor, source[point]
 
     def _residual(self, source: FloatArray, pose: FloatArray, submap: Submap) -> tuple[float, int]:
         """ρ: mean absolute point-to-plane residual over the pairs within the search radius at
         the final pose, and their number (n_match)."""
         world = se3.transform_points(pose, source)
-        idx, dist = submap.nearest(world)
-        ok = (idx >= 0) & (dist <= self._params["max_correspondence_distance_m"])
+        idx, ok, _, _ = submap.pairs(world, self._params["max_correspondence_distance_m"])
         if not ok.any():
             return float("nan"), 0
         diff = world[ok] - submap.points[idx[ok]]

@@ -68,6 +68,25 @@ class Submap:
         idx, sq = self.tree.batch_nearest_neighbor_search(query, num_threads=self.num_threads)
         return np.asarray(idx, np.int64), np.sqrt(np.asarray(sq, np.float64))
 
+    def pairs(
+        self,
+        world: FloatArray,
+        max_distance_m: float,
+        edge_mask: NDArray[np.bool_] | None = None,
+    ) -> tuple[NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
+        """Correspondences of world-frame points: the nearest submap point's index (0 where
+        none), ``ok`` (one within ``max_distance_m``), and the split the paper's eq. 1 and score
+        use — ``plane``: matched, not an edge point (``edge_mask``) and a valid map normal
+        (point-to-plane); ``point``: the other matched ones (point-to-point)."""
+        idx_raw, sq = self.tree.batch_nearest_neighbor_search(world, num_threads=self.num_threads)
+        idx = np.asarray(idx_raw, np.int64)
+        ok = (idx >= 0) & (np.asarray(sq) <= float(max_distance_m) ** 2)
+        idx = np.where(ok, idx, 0)
+        plane = ok & self.normal_ok[idx]
+        if edge_mask is not None:
+            plane &= ~edge_mask
+        return idx, ok, plane, ok & ~plane
+
     def kiss_map(self, voxel_size_m: float) -> object:
         """The submap as a kiss-icp ``VoxelHashMap`` (built lazily, once per submap)."""
         if self._kiss_map is None:
@@ -163,22 +182,13 @@ class PlanePointGnEngine:
         if edge.shape != (len(src),):
             raise ValueError(f"edge_mask has shape {edge.shape}, expected ({len(src)},)")
         pose = np.array(initial_guess, dtype=np.float64)
-        normal_ok = submap.normal_ok
-        max_sq = float(max_correspondence_distance_m) ** 2
         initial: InitialLinearization | None = None
         converged, iterations = False, 0
         for it in range(max(int(max_iterations), 1)):
             R, t = pose[:3, :3], pose[:3, 3]
             world = src @ R.T + t
-            idx_raw, sq = submap.tree.batch_nearest_neighbor_search(
-                world, num_threads=self.num_threads
-            )
-            idx = np.asarray(idx_raw, np.int64)
-            ok = (idx >= 0) & (np.asarray(sq) <= max_sq)
-            idx_c = np.where(ok, idx, 0)
-            plane = ok & ~edge & normal_ok[idx_c]
-            point = ok & ~plane
-            H, b = _plane_point_system(src, world, submap, idx_c, plane, point, R)
+            idx, _, plane, point = submap.pairs(world, max_correspondence_distance_m, edge)
+            H, b = _plane_point_system(src, world, submap, idx, plane, point, R)
             if initial is None:
                 initial = InitialLinearization(H.copy(), int(plane.sum()), int(point.sum()))
             iterations = it + 1
@@ -210,13 +220,13 @@ def _plane_point_system(
     R: FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """``H = Σ JᵀJ`` and ``b = Σ Jᵀr`` (sensor-frame Jacobians, see ``PlanePointGnEngine``)."""
-    n_s = submap.normals[idx[plane]] @ R  # Rᵀ n, row-wise
+    n = submap.normals[idx[plane]]
+    n_s = n @ R  # Rᵀ n, row-wise
     p_pl, p_pp = src[plane], src[point]
     H = normal_matrix_unchecked(p_pl, n_s, p_pp)
     b = np.zeros(6)
     if len(p_pl):
-        q, n = submap.points[idx[plane]], submap.normals[idx[plane]]
-        r = np.einsum("ij,ij->i", world[plane] - q, n)
+        r = np.einsum("ij,ij->i", world[plane] - submap.points[idx[plane]], n)
         b[:3] += np.cross(p_pl, n_s).T @ r
         b[3:] += n_s.T @ r
     if len(p_pp):
