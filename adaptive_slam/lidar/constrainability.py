@@ -78,13 +78,35 @@ def constrainability_diagonal(
 
 def diagonal_unchecked(p_pl: FloatArray, n_pl: FloatArray, p_pp: FloatArray) -> FloatArray:
     """``constrainability_diagonal`` without input validation (float64 (N, 3), (N, 3), (M, 3)
-    arrays), for the per-scan hot path."""
-    pxn = np.cross(p_pl, n_pl)  # p_i × n_i
+    arrays), for the per-scan hot path, in as few numpy calls as the formula allows (each call
+    costs microseconds on a few hundred pairs). ``(p × n)_x² = p_y²n_z² + p_z²n_y² −
+    2 (p_y n_y)(p_z n_z)`` and cyclically, so ``Σ (p×n) ⊙ (p×n)`` follows from the 3×3 moments
+    ``A = Σ (p⊙p)(n⊙n)ᵀ`` and ``U = Σ (p⊙n)(p⊙n)ᵀ``; C^p2p is linear, so summed first."""
+    nn = n_pl * n_pl
+    A = (p_pl * p_pl).T @ nn
+    u = p_pl * n_pl
+    U = u.T @ u
     sq_pp = np.einsum("ij,ij->j", p_pp, p_pp)  # Σ_i p_i ⊙ p_i
     out = np.empty(6)
-    # C^p2pl: Σ (p×n)⊙(p×n) and Σ n⊙n; C^p2p: (11ᵀ − I) Σ p⊙p and Σ 1 (linear, so summed first)
-    out[:3] = np.einsum("ij,ij->j", pxn, pxn) + (sq_pp.sum() - sq_pp)
-    out[3:] = np.einsum("ij,ij->j", n_pl, n_pl) + float(len(p_pp))
+    out[0] = A[1, 2] + A[2, 1] - 2.0 * U[1, 2]
+    out[1] = A[0, 2] + A[2, 0] - 2.0 * U[0, 2]
+    out[2] = A[0, 1] + A[1, 0] - 2.0 * U[0, 1]
+    # C^p2p: (11ᵀ − I) Σ p⊙p and Σ 1
+    out[:3] += sq_pp.sum() - sq_pp
+    out[3:] = nn.sum(axis=0) + float(len(p_pp))
+    return out
+
+
+def score_from_diagonal_unchecked(diagonal: FloatArray) -> FloatArray:
+    """``score_from_diagonal`` without input validation (a finite, non-negative float64 (6,)),
+    for the per-scan hot path."""
+    out = np.zeros(6)
+    # ‖C^θ‖∞, ‖C^t‖∞ (entries are ≥ 0)
+    rot, trans = float(diagonal[:3].max()), float(diagonal[3:].max())
+    if rot > 0.0:
+        out[:3] = diagonal[:3] / rot
+    if trans > 0.0:
+        out[3:] = diagonal[3:] / trans
     return out
 
 
@@ -98,10 +120,7 @@ def score_from_diagonal(diagonal: ArrayLike) -> FloatArray:
         raise ValueError(f"diagonal must have shape (6,), got {C.shape}")
     if not np.isfinite(C).all() or (C < 0).any():
         raise ValueError("diagonal must be finite and non-negative")
-    blocks = C.reshape(2, 3)
-    norm_inf = blocks.max(axis=1, keepdims=True)  # ‖C^θ‖∞, ‖C^t‖∞ (entries are ≥ 0)
-    out = np.divide(blocks, norm_inf, out=np.zeros_like(blocks), where=norm_inf > 0)
-    return out.reshape(6)
+    return score_from_diagonal_unchecked(C)
 
 
 def constrainability_score(

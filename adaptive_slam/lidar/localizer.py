@@ -44,7 +44,7 @@ from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.constrainability import (
     diagonal_unchecked,
     normal_matrix_unchecked,
-    score_from_diagonal,
+    score_from_diagonal_unchecked,
 )
 from adaptive_slam.lidar.features import extract_features
 from adaptive_slam.lidar.prior_map import PriorMap
@@ -222,7 +222,7 @@ class AdaptiveLocalizer:
         )
         # H = Σ JᵀJ of the correspondences at the initial guess: its diagonal is exactly the
         # paper's C^p2pl + C^p2p (so c follows from it) and its eigenvalues are the baseline
-        # context. The default engine formed it in its first iteration; for the others the
+        # context. The p2pl_p2p engine formed it in its first iteration; for the others the
         # pairs are formed here, which is the score's real extra cost.
         t_score = time.perf_counter()
         if res.initial is not None:
@@ -233,7 +233,7 @@ class AdaptiveLocalizer:
                 source, is_edge, prediction, submap
             )
             diagonal = diagonal_unchecked(plane_pts, plane_nrm, point_pts)
-        c = score_from_diagonal(diagonal)
+        c = score_from_diagonal_unchecked(diagonal)
         score_ms = 1e3 * (time.perf_counter() - t_score)
         if res.initial is None:
             hess = normal_matrix_unchecked(plane_pts, plane_nrm, point_pts)
@@ -343,8 +343,10 @@ class AdaptiveLocalizer:
             keep = np.linspace(0, len(source) - 1, n_max).astype(np.int64)
             source, is_edge = source[keep], is_edge[keep]
         R = guess[:3, :3]
+        world = source @ R.T
+        world += guess[:3, 3]
         idx, _, plane, point = submap.pairs(
-            source @ R.T + guess[:3, 3], self._params["max_correspondence_distance_m"], is_edge
+            world, self._params["max_correspondence_distance_m"], is_edge
         )
         plane_nrm_sensor = submap.normals[idx[plane]] @ R  # Rᵀ n, row-wise
         return source[plane], plane_nrm_sensor, source[point]

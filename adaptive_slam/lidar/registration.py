@@ -74,14 +74,15 @@ class Submap:
         max_distance_m: float,
         edge_mask: NDArray[np.bool_] | None = None,
     ) -> tuple[NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
-        """Correspondences of world-frame points: the nearest submap point's index (0 where
-        none), ``ok`` (one within ``max_distance_m``), and the split the paper's eq. 1 and score
-        use — ``plane``: matched, not an edge point (``edge_mask``) and a valid map normal
-        (point-to-plane); ``point``: the other matched ones (point-to-point)."""
-        idx_raw, sq = self.tree.batch_nearest_neighbor_search(world, num_threads=self.num_threads)
-        idx = np.asarray(idx_raw, np.int64)
-        ok = (idx >= 0) & (np.asarray(sq) <= float(max_distance_m) ** 2)
-        idx = np.where(ok, idx, 0)
+        """Correspondences of world-frame points: the nearest submap point's index (meaningful
+        only where ``ok``), ``ok`` (one within ``max_distance_m``), and the split the paper's
+        eq. 1 and score use — ``plane``: matched, not an edge point (``edge_mask``) and a valid
+        map normal (point-to-plane); ``point``: the other matched ones (point-to-point)."""
+        # batch_knn_search returns numpy arrays (batch_nearest_neighbor_search returns lists,
+        # slower to convert); uint64 "none" becomes −1, a valid index masked out by ``ok``
+        idx_raw, sq = self.tree.batch_knn_search(world, 1, num_threads=self.num_threads)
+        idx = idx_raw[:, 0].astype(np.int64)
+        ok = sq[:, 0] <= float(max_distance_m) ** 2
         plane = ok & self.normal_ok[idx]
         if edge_mask is not None:
             plane &= ~edge_mask
