@@ -26,7 +26,12 @@ from adaptive_slam.icp2d import (
     estimate_normals_2d,
     register,
 )
-from adaptive_slam.icp2d.matchers import _gn_p2p_system, _gn_p2pl_system
+from adaptive_slam.icp2d.matchers import (
+    _gn_p2p_closed_form,
+    _gn_p2p_system,
+    _gn_p2pl_system,
+    _gn_update,
+)
 from adaptive_slam.sim import RPLidarA1Model, make_room, simulate_ab_pair
 from adaptive_slam.slam2d.filters import ScanFilterConfig, scan_to_points
 
@@ -178,6 +183,27 @@ def test_gn_point_to_point_system_matches_finite_differences(weighted: bool) -> 
     hess, grad = _gn_p2p_system(x, q, p, w)
     np.testing.assert_allclose(hess, jac.T @ (jac * wr[:, None]), rtol=1e-7, atol=1e-7)
     np.testing.assert_allclose(grad, jac.T @ (wr * r), rtol=1e-7, atol=1e-7)
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_gn_point_to_point_closed_form_step_equals_the_general_solve(weighted: bool) -> None:
+    # the inner loop's closed-form Schur step is the same Δx = −H⁻¹g as numpy's 3×3 solve
+    rng = np.random.default_rng(3)
+    q = rng.uniform(-3, 3, (30, 2))
+    p = q + rng.normal(0.0, 0.05, (30, 2)) + [0.2, -0.1]
+    x = np.array([0.1, 0.05, 3.1])
+    w = rng.uniform(0.1, 1.0, 30) if weighted else None
+    hess, grad = _gn_p2p_system(x, q, p, w)
+    fast = _gn_p2p_closed_form(x, hess, grad)
+    general = _gn_update(x, hess, grad, IcpOptions())
+    assert fast is not None and general is not None
+    np.testing.assert_allclose(fast[0], general[0], rtol=0, atol=1e-12)
+    assert -np.pi <= fast[0][2] < np.pi  # wrapped like the general step
+    # all source points in one spot: no rotation information, singular in both
+    one = np.repeat(q[:1], 30, axis=0)
+    hess, grad = _gn_p2p_system(x, one, p, None)
+    assert _gn_p2p_closed_form(x, hess, grad) is None
+    assert _gn_update(x, hess, grad, IcpOptions()) is None
 
 
 @pytest.mark.parametrize("weighted", [False, True])

@@ -10,6 +10,7 @@ g = JᵀWr (W = robust-kernel weights, identity by default), as the paper's Δx 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 from typing import Literal
@@ -18,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive_slam.errors import RegistrationError
-from adaptive_slam.geometry.se2 import compose, pose, transform_points, wrap_angle
+from adaptive_slam.geometry.se2 import pose, transform_points
 from adaptive_slam.icp2d.target import TargetCloud, as_target, single_thread
 
 FloatArray = NDArray[np.float64]
@@ -111,7 +112,8 @@ def _svd_step(q: FloatArray, p: FloatArray, w: FloatArray | None) -> tuple[Float
     """Closed-form rigid alignment of matched sets (Kabsch): R = V·Uᵀ from the SVD of the
     cross-covariance of the centred sets, t = p̄ − R·q̄. Returns the increment and JᵀJ-like 3×3."""
     if w is None:
-        q_bar, p_bar = q.mean(axis=0), p.mean(axis=0)
+        n = len(q)  # sum / n is what ndarray.mean computes, without its Python-level wrapper
+        q_bar, p_bar = np.add.reduce(q, axis=0) / n, np.add.reduce(p, axis=0) / n
         cov = (q - q_bar).T @ (p - p_bar)
     else:
         ws = w / w.sum()
@@ -123,8 +125,8 @@ def _svd_step(q: FloatArray, p: FloatArray, w: FloatArray | None) -> tuple[Float
         vt[-1] *= -1.0
         rot = vt.T @ u.T
     t = p_bar - rot @ q_bar
-    theta = float(np.arctan2(rot[1, 0], rot[0, 0]))
-    return pose(t[0], t[1], theta), np.zeros((3, 3))
+    theta = math.atan2(rot[1, 0], rot[0, 0])  # in (−π, π]: no wrapping needed
+    return np.array([t[0], t[1], theta]), np.zeros((3, 3))
 
 
 def _gn_p2p_system(
@@ -138,13 +140,26 @@ def _gn_p2p_moved(
     moved: FloatArray, x: FloatArray, p: FloatArray, w: FloatArray | None
 ) -> tuple[FloatArray, FloatArray]:
     # from the moved points h = R q + t: R q = h − t, so a = −(R q)_y and b = (R q)_x
+    if w is None:
+        # unweighted: every sum from two (N, 2) differences in four reductions —
+        # c = R q = [b, −a], d = r; Σ(a² + b²) = Σ|c|², Σ(a r_x + b r_y) = Σ(c_x r_y − c_y r_x)
+        c = moved - x[:2]
+        d = moved - p
+        sc = np.add.reduce(c, axis=0)
+        sd = np.add.reduce(d, axis=0)
+        cd = c.T @ d
+        sw = float(len(moved))
+        hess = np.array(
+            [[sw, 0.0, -sc[1]], [0.0, sw, sc[0]], [-sc[1], sc[0], np.einsum("ij,ij->", c, c)]]
+        )
+        return hess, np.array([sd[0], sd[1], cd[0, 1] - cd[1, 0]])
     a = x[1] - moved[:, 1]  # ∂(R q)_x / ∂θ = −q_x sinθ − q_y cosθ
     b = moved[:, 0] - x[0]  # ∂(R q)_y / ∂θ = q_x cosθ − q_y sinθ
     rx = moved[:, 0] - p[:, 0]
     ry = moved[:, 1] - p[:, 1]
     # all weighted sums in one product: columns 1, a, b, a²+b², rx, ry, a·rx + b·ry
     cols = np.stack([np.ones_like(a), a, b, a * a + b * b, rx, ry, a * rx + b * ry])
-    sums = cols.sum(axis=1) if w is None else cols @ w
+    sums = cols @ w
     sw, swa, swb, sab, srx, sry, sg = sums
     hess = np.array([[sw, 0.0, swa], [0.0, sw, swb], [swa, swb, sab]])
     return hess, np.array([srx, sry, sg])
@@ -247,18 +262,25 @@ def _iterate(
 
     x_initial = x.copy()
     best_err, best_x, stall = float("inf"), x.copy(), 0
+    # per-iteration overhead matters here (an iteration is ~0.1 ms on a 360-beam scan): the
+    # source columns are split once, and the KD-tree is queried without the wrapper's copies
+    src_x, src_y = src[:, 0].copy(), src[:, 1].copy()
+    n_src = len(src)
     for _ in range(opts.max_iterations + 1):
-        moved = transform_points(x, src)
-        dist, idx = tgt.nearest(moved)
-        mask = np.isfinite(dist) if max_d is None else dist <= max_d
-        n_corr = int(mask.sum())
-        every = n_corr == len(src)  # skip the fancy indexing when every pair counts
+        moved = _transform(x, src_x, src_y)
+        dist, idx = tgt.nearest_unchecked(moved)
+        if max_d is None:  # an unbounded nearest-neighbour query matches every point
+            mask, n_corr = None, n_src if len(tgt) else 0
+        else:
+            mask = dist <= max_d
+            n_corr = int(np.count_nonzero(mask))
+        every = n_corr == n_src  # skip the fancy indexing when every pair counts
         if n_corr < opts.min_correspondences:
             message = f"{n_corr} correspondences (< {opts.min_correspondences})"
             if history:  # keep the last transform that had enough support
                 return finish(x_prev, True, message)
             return finish(x_initial, False, message)
-        err = float(dist.mean() if every else dist[mask].mean())
+        err = float(np.add.reduce(dist) / n_src if every else dist[mask].mean())
         if variant == "svd" and history and err > history[-1]:
             converged, message = True, "error increased; kept the last valid transform"
             return finish(x_prev, True, message)
@@ -302,6 +324,15 @@ def _iterate(
 _STALL_ITERATIONS = 3
 
 
+def _transform(x: FloatArray, src_x: FloatArray, src_y: FloatArray) -> FloatArray:
+    """``transform_points(x, src)`` from the source's split columns (the same arithmetic)."""
+    c, s = np.cos(x[2]), np.sin(x[2])
+    out = np.empty((len(src_x), 2))
+    out[:, 0] = c * src_x - s * src_y + x[0]
+    out[:, 1] = s * src_x + c * src_y + x[1]
+    return out
+
+
 def _svd_update(
     x: FloatArray, moved: FloatArray, p: FloatArray, opts: IcpOptions
 ) -> tuple[FloatArray, FloatArray]:
@@ -312,7 +343,11 @@ def _svd_update(
         res = np.linalg.norm(moved - p, axis=1)
         w = _robust_weights(res, opts.robust_kernel, opts.kernel_scale_m)
     delta, hess = _svd_step(moved, p, w)
-    return compose(delta, x), hess
+    # compose(delta, x) on Python floats (a few microseconds less per iteration)
+    c, s = math.cos(delta[2]), math.sin(delta[2])
+    x0, x1 = float(x[0]), float(x[1])
+    theta = (float(delta[2]) + float(x[2]) + math.pi) % (2.0 * math.pi) - math.pi
+    return np.array([delta[0] + c * x0 - s * x1, delta[1] + s * x0 + c * x1, theta]), hess
 
 
 def _solve(hess: FloatArray, grad: FloatArray, opts: IcpOptions) -> FloatArray | None:
@@ -360,8 +395,11 @@ def _gn_update(
         return None
     if opts.degeneracy_ratio is not None:
         delta = _remap_degenerate(delta, hess, opts.degeneracy_ratio)
-    new = x + _limit_step(delta, opts)
-    new[2] = float(wrap_angle(new[2]))
+    if opts.max_step_m is not None or opts.max_step_rad is not None:
+        delta = _limit_step(delta, opts)
+    new = x + delta
+    # wrap_angle's arithmetic on a Python float (the same remainder, without array overhead)
+    new[2] = (float(new[2]) + math.pi) % (2.0 * math.pi) - math.pi
     return new, hess
 
 
@@ -373,7 +411,33 @@ def _gn_p2p_update(
         w = _robust_weights(
             np.linalg.norm(moved - p, axis=1), opts.robust_kernel, opts.kernel_scale_m
         )
-    return _gn_update(x, *_gn_p2p_moved(moved, x, p, w), opts)
+    hess, grad = _gn_p2p_moved(moved, x, p, w)
+    if opts.degeneracy_ratio is None and opts.max_step_m is None and opts.max_step_rad is None:
+        return _gn_p2p_closed_form(x, hess, grad)
+    return _gn_update(x, hess, grad, opts)
+
+
+def _gn_p2p_closed_form(
+    x: FloatArray, hess: FloatArray, grad: FloatArray
+) -> tuple[FloatArray, FloatArray] | None:
+    """x + Δx, Δx = −H⁻¹g, for the point-to-point normal matrix, whose structure
+    ``[[W, 0, A], [0, W, B], [A, B, S]]`` gives the solution in closed form (Schur complement
+    on θ), an order of magnitude cheaper than the general 3×3 solve of an inner loop; ``None``
+    when singular, by the same det(H) test as ``_solve`` (det H = W²·(S − (A² + B²)/W))."""
+    w_, a_, b_, s_ = float(hess[0, 0]), float(hess[0, 2]), float(hess[1, 2]), float(hess[2, 2])
+    g0, g1, g2 = float(grad[0]), float(grad[1]), float(grad[2])
+    scale = 2.0 * w_ + s_
+    if not math.isfinite(scale) or scale <= 0.0 or w_ <= 0.0:
+        return None
+    schur = s_ - (a_ * a_ + b_ * b_) / w_
+    if abs(w_ * w_ * schur) < 1e-12 * scale**3:
+        return None
+    d_theta = (-g2 + (a_ * g0 + b_ * g1) / w_) / schur
+    theta = (float(x[2]) + d_theta + math.pi) % (2.0 * math.pi) - math.pi
+    new = np.array(
+        [float(x[0]) + (-g0 - a_ * d_theta) / w_, float(x[1]) + (-g1 - b_ * d_theta) / w_, theta]
+    )
+    return new, hess
 
 
 def _gn_p2pl_update(

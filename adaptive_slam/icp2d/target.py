@@ -80,6 +80,13 @@ class KDTree2D:
                 dist, idx = self._tree.query(q, k=k, distance_upper_bound=distance_upper_bound)
         return np.asarray(dist, dtype=np.float64), idx.astype(np.intp)
 
+    def query_unchecked(self, x: FloatArray) -> tuple[FloatArray, NDArray[np.uint32]]:
+        """Nearest point of each query point for the inner loop of a registration: ``x`` must
+        be C-contiguous float64 (M, 2) and the caller must hold :func:`single_thread`; no copies
+        (indices as pykdtree returns them)."""
+        dist, idx = self._tree.query(x, k=1)
+        return dist, idx
+
 
 def _as_points(points: ArrayLike, name: str) -> FloatArray:
     pts = np.asarray(points, dtype=float)
@@ -142,6 +149,12 @@ class TargetCloud:
             return np.full(len(query), np.inf), np.zeros(len(query), dtype=np.intp)
         dist, idx = self.tree.query(query, k=1)
         return np.asarray(dist, dtype=float), np.asarray(idx, dtype=np.intp)
+
+    def nearest_unchecked(self, query: FloatArray) -> tuple[FloatArray, NDArray[Any]]:
+        """``nearest`` for a registration's inner loop (see ``KDTree2D.query_unchecked``)."""
+        if self.tree is None:
+            return np.full(len(query), np.inf), np.zeros(len(query), dtype=np.intp)
+        return self.tree.query_unchecked(query)
 
 
 def as_target(target: ArrayLike | TargetCloud, normal_neighbours: int = 5) -> TargetCloud:
