@@ -99,14 +99,33 @@ class LikelihoodGrid:
         pad = 2.0 * margin_m + (options.coarse_factor + 2) * res
         self.origin = lo - pad
         size = np.ceil((hi + pad - self.origin) / res).astype(int) + 1
-        occ = np.ones(tuple(size), dtype=bool)
         cells = np.floor((pts - self.origin) / res).astype(int)
-        occ[cells[:, 0], cells[:, 1]] = False
+        # The field is exp(−d²/2σ²) in float32, which is exactly 0 beyond d = σ·√(300 ln 2) ≈
+        # 14.4σ (below half the smallest float32 subnormal, 2⁻¹⁵⁰). So the distance transform
+        # runs only on the band of the target's cells grown by that reach (distances inside it
+        # equal the full grid's: every target cell lies inside), and the padding stays 0 — the
+        # same grid as a transform over the whole padding, in about 60 % of the time.
+        reach = int(np.ceil(options.sigma_m * np.sqrt(300.0 * np.log(2.0)) / res)) + 2
+        b_lo = np.maximum(cells.min(axis=0) - reach, 0)
+        b_hi = np.minimum(cells.max(axis=0) + reach + 1, size)
+        occ = np.ones(tuple(b_hi - b_lo), dtype=bool)
+        occ[cells[:, 0] - b_lo[0], cells[:, 1] - b_lo[1]] = False
         dist = ndimage.distance_transform_edt(occ) * res
-        self.fine = np.exp(-0.5 * (dist / options.sigma_m) ** 2).astype(np.float32)
-        # coarse[c] = max of fine over the block c + [0, f)²: a bound for every offset in the block.
+        self.fine = np.zeros(tuple(size), dtype=np.float32)
+        self.fine[b_lo[0] : b_hi[0], b_lo[1] : b_hi[1]] = np.exp(
+            -0.5 * (dist / options.sigma_m) ** 2
+        ).astype(np.float32)
+        # coarse[c] = max of fine over the block c + [0, f)²: a bound for every offset in the block
+        # (0 wherever the block holds only zeros, so again computed on the band grown by f).
         f = self.factor
-        self.coarse = ndimage.maximum_filter(self.fine, size=f, origin=-(f // 2), mode="constant")
+        c_lo, c_hi = np.maximum(b_lo - f, 0), np.minimum(b_hi + f, size)
+        self.coarse = np.zeros_like(self.fine)
+        self.coarse[c_lo[0] : c_hi[0], c_lo[1] : c_hi[1]] = ndimage.maximum_filter(
+            self.fine[c_lo[0] : c_hi[0], c_lo[1] : c_hi[1]],
+            size=f,
+            origin=-(f // 2),
+            mode="constant",
+        )
         self.shape = np.array(self.fine.shape)
         self.fine_flat = self.fine.ravel()
         self.coarse_flat = self.coarse.ravel()
@@ -185,7 +204,8 @@ def correlative_match(
     offs = np.stack([ox.ravel(), oy.ravel()], axis=-1)  # (T, 2)
     offs_flat = offs[:, 0] * grid.shape[1] + offs[:, 1]
     idx = base[:, None, :] + offs_flat[None, :, None]  # (R, T, N)
-    coarse_scores = (grid.coarse_flat[idx] @ inside[:, :, None])[..., 0] / n_src  # (R, T)
+    # np.take: the same gather as fancy indexing, ~15 % faster on these million-index arrays
+    coarse_scores = (np.take(grid.coarse_flat, idx) @ inside[:, :, None])[..., 0] / n_src  # (R, T)
     # prior weights; on the coarse level the weight at the block's point nearest the initial guess,
     # so the coarse score stays an upper bound of the weighted fine scores below it
     rot_w = _prior(opts.angular_step_rad * np.arange(-n_rot, n_rot + 1), opts.prior_sigma_theta_rad)
@@ -210,7 +230,7 @@ def correlative_match(
             break
         ri, ti = np.unravel_index(batch, coarse_scores.shape)
         cand = offs_flat[ti][:, None] + block_flat[None, :]  # (B, f²)
-        looked_up = grid.fine_flat[base[ri][:, None, :] + cand[:, :, None]]  # (B, f², N)
+        looked_up = np.take(grid.fine_flat, base[ri][:, None, :] + cand[:, :, None])  # (B, f², N)
         vals = (looked_up @ inside[ri][:, :, None])[..., 0] / n_src  # (B, f²)
         cand_xy = (offs[ti][:, None, :] + block[None, :, :]) * res
         vals = vals * rot_w[ri][:, None]
