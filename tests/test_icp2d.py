@@ -504,3 +504,24 @@ def test_correlative_points_beyond_the_target_score_zero() -> None:
     assert np.hypot(*(full.transform - true)[:2]) <= 0.05 + 1e-9
     assert abs(full.transform[2] - true[2]) <= opts.angular_step_rad + 1e-9
     assert abs(full.score - 0.5 * only.score) < 0.02
+
+
+@pytest.mark.parametrize("sigma", [0.03, 0.08, 0.25])
+def test_likelihood_grid_band_equals_the_transform_over_the_whole_grid(sigma: float) -> None:
+    # the grid computes the distance transform only near the target (the float32 field is exactly
+    # 0 beyond 14.4 sigma); it must equal the transform over the whole padded grid, bit for bit
+    from scipy import ndimage
+
+    rng = np.random.default_rng(4)
+    pts = np.vstack([rng.normal(0.0, 2.0, (300, 2)), rng.uniform(-8.0, 8.0, (50, 2))])
+    opts = CorrelativeOptions(sigma_m=sigma, coarse_factor=4)
+    grid = LikelihoodGrid(pts, opts, margin_m=2.0)
+    occ = np.ones(tuple(grid.shape), dtype=bool)
+    cells = np.floor((pts - grid.origin) / opts.resolution_m).astype(int)
+    occ[cells[:, 0], cells[:, 1]] = False
+    dist = ndimage.distance_transform_edt(occ) * opts.resolution_m
+    fine = np.exp(-0.5 * (dist / sigma) ** 2).astype(np.float32)
+    coarse = ndimage.maximum_filter(fine, size=4, origin=-2, mode="constant")
+    assert fine.max() == 1.0 and (fine == 0).any()  # the padding really is zero somewhere
+    np.testing.assert_array_equal(grid.fine, fine)
+    np.testing.assert_array_equal(grid.coarse, coarse)
