@@ -1,12 +1,12 @@
 """Benchmark: the registration engines of the 3D front-end on the same laps.
 
-Localizes the first ``--scans`` scans of lap 0 of the default IMS race (seed 0; the start is a
-walled straight where the car accelerates) with each engine under each static configuration,
-and reports how far each got before the 3 m failure, its maximum error and its registration
-time. This is the measurement behind the front-end's default engine (GICP) and behind the
-point-to-plane engines being options. Usage::
+Localizes the first ``--scans`` scans of lap 0 of the default IMS race (seed 0; lap 0 has 993
+scans; it starts on a walled straight at 49 m/s and brakes to 45 m/s within the first 70 m) with
+each engine under each static configuration, and reports how far each got before the 3 m
+failure, its maximum error and its registration time. This is the measurement behind the
+front-end's default engine (``p2pl``) and behind the others being options. Usage::
 
-    python benchmarks/engines.py [--scans 300] [--engines gicp plane_icp p2pl_p2p kiss_icp]
+    python benchmarks/engines.py [--scans 300] [--engines p2pl gicp p2pl_p2p ...]
         [--configs initial_tuned conservative]
 """
 

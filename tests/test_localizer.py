@@ -176,9 +176,11 @@ def test_real_pair_registration() -> None:
         return np.asarray(small_gicp.voxelgrid_sampling(points, 0.25).points())[:, :3]
 
     sub = Submap(centroids(target))
-    res = make_engine("gicp").align(centroids(source), sub, np.eye(4), 1.0, 50)
-    assert se3.translation_error(res.pose, ref) < 0.03
-    assert np.degrees(se3.rotation_error_rad(res.pose, ref)) < 0.3
+    # the pipeline's default engine and GICP; measured 2.6 / 2.5 cm, 0.24° / 0.24°
+    for engine in (FrontEndConfig().engine, "gicp"):
+        res = make_engine(engine).align(centroids(source), sub, np.eye(4), 1.0, 50)
+        assert se3.translation_error(res.pose, ref) < 0.03, engine
+        assert np.degrees(se3.rotation_error_rad(res.pose, ref)) < 0.3, engine
 
 
 def test_localize_yaml_mirrors_scenario_defaults() -> None:
@@ -257,6 +259,61 @@ def test_plane_point_engine_recovers_a_known_transform() -> None:
     assert (res.initial.n_plane, res.initial.n_point) == (int(plane.sum()), int(point.sum()))
     with pytest.raises(ValueError, match="edge_mask"):
         PlanePointGnEngine().align(source, submap, np.eye(4), 1.0, 5, edge_mask=edge[:10])
+
+
+def test_flatness_separates_planes_from_junctions() -> None:
+    # σ₀/σ₁ of the 10 nearest map points: ≈ 0 inside a plane, large where two planes meet;
+    # the prior map's cache and a submap's own computation agree away from the crop border
+    from adaptive_slam.lidar.registration import FlatnessCache, Submap
+
+    g = np.arange(-10.0, 10.0, 0.4)
+    gx, gy = np.meshgrid(g, g, indexing="ij")
+    ground = np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)]
+    h = np.arange(0.4, 3.0, 0.4)
+    wx, wz = np.meshgrid(g, h, indexing="ij")
+    wall = np.c_[wx.ravel(), np.full(wx.size, 4.0), wz.ravel()]
+    points = np.vstack([ground, wall])
+    cache = FlatnessCache(points)
+    interior = np.flatnonzero((np.abs(points[:, 0]) < 8) & (points[:, 2] == 0) & (points[:, 1] < 0))
+    junction = np.flatnonzero(
+        (np.abs(points[:, 0]) < 8) & (np.abs(points[:, 1] - 4.0) < 0.3) & (points[:, 2] < 0.5)
+    )
+    assert len(interior) and len(junction)
+    assert cache(interior).max() < 0.01
+    assert cache(junction).min() > 0.3
+    sub = Submap(points)
+    np.testing.assert_allclose(sub.flatness(interior), cache(interior), atol=1e-12)
+    sub_cached = Submap(points[::-1], flatness=(cache, np.arange(len(points))[::-1]))
+    rev = len(points) - 1 - junction
+    np.testing.assert_array_equal(sub_cached.flatness(rev), cache(junction))
+
+
+def test_default_point_to_plane_engine_recovers_a_known_transform() -> None:
+    # the racing default: every matched point point-to-plane where the map is planar; on boxes
+    # on a ground plane the known offset is recovered; it does not form the paper's split, so
+    # it hands the score no H (the pipeline forms the score's pairs itself)
+    from adaptive_slam.lidar.registration import Submap, make_engine
+
+    rng = np.random.default_rng(1)
+    faces = []
+    for _ in range(150):
+        centre = np.r_[rng.uniform(-25, 25, 2), rng.uniform(0.5, 2.0)]
+        f = rng.uniform(-0.5, 0.5, (150, 3))
+        axis = rng.integers(0, 3, 150)
+        f[np.arange(150), axis] = np.sign(f[np.arange(150), axis]) * 0.5
+        faces.append(centre + f * rng.uniform(0.5, 2.0, 3))
+    ground = np.c_[rng.uniform(-30, 30, (8000, 2)), rng.normal(0, 0.005, 8000)]
+    world = np.vstack([*faces, ground])
+    truth = se3.from_xyz_ypr([0.25, -0.15, 0.03], 0.02, 0.01, -0.005)
+    pick = rng.choice(len(world), 2500, replace=False)
+    source = se3.transform_points(se3.inverse(truth), world[pick] + rng.normal(0, 0.005, (2500, 3)))
+    engine = make_engine(FrontEndConfig().engine)
+    assert engine.name == "p2pl"
+    res = engine.align(source, Submap(world), np.eye(4), 1.0, 30, edge_mask=rng.random(2500) < 0.2)
+    assert res.converged and res.iterations < 30
+    assert se3.translation_error(res.pose, truth) < 5e-3
+    assert np.degrees(se3.rotation_error_rad(res.pose, truth)) < 0.05
+    assert res.initial is None
 
 
 def test_plane_point_engine_in_the_pipeline(scenario: RaceScenario) -> None:

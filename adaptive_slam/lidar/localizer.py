@@ -104,7 +104,7 @@ class FrontEndConfig:
     ``params`` holds the initial values of the adaptable parameters (names of
     :data:`PARAM_SPACE`; missing ones take the defaults below)."""
 
-    engine: str = "gicp"
+    engine: str = "p2pl"
     params: dict[str, float] = field(default_factory=dict)
     min_range_m: float = 2.0
     submap_margin_m: float = 20.0
@@ -222,8 +222,8 @@ class AdaptiveLocalizer:
         )
         # H = Σ JᵀJ of the correspondences at the initial guess: its diagonal is exactly the
         # paper's C^p2pl + C^p2p (so c follows from it) and its eigenvalues are the baseline
-        # context. The p2pl_p2p engine formed it in its first iteration; for the others the
-        # pairs are formed here, which is the score's real extra cost.
+        # context. The p2pl_p2p engine (eq. 1 itself) formed it in its first iteration; for the
+        # others the pairs are formed here, which is the score's real extra cost.
         t_score = time.perf_counter()
         if res.initial is not None:
             hess = res.initial.hessian
@@ -323,8 +323,11 @@ class AdaptiveLocalizer:
         if self._submap is not None and not due:
             return 0
         radius = p["max_range_m"] + self.config.submap_margin_m
-        pts = self.map.crop(prediction[:2, 3], radius)
-        self._submap = Submap(pts, num_threads=self.config.num_threads)
+        index = self.map.crop_index(prediction[:2, 3], radius)
+        pts = self.map.points[index]
+        self._submap = Submap(
+            pts, num_threads=self.config.num_threads, flatness=(self.map.flatness, index)
+        )
         self._submap_origin = prediction[:3, 3].copy()
         self._since_update = 0
         self.counters["n_map_updates"] += 1

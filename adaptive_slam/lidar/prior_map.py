@@ -15,6 +15,7 @@ import logging
 import os
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import small_gicp
@@ -22,6 +23,9 @@ from numpy.typing import NDArray
 
 from adaptive_slam.atomic import atomic_path
 from adaptive_slam.errors import InputFormatError
+
+if TYPE_CHECKING:
+    from adaptive_slam.lidar.registration import FlatnessCache
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -44,6 +48,7 @@ class PriorMap:
         change = np.r_[True, np.any(keys[1:] != keys[:-1], axis=1)]
         starts = np.flatnonzero(change)
         ends = np.r_[starts[1:], len(keys)]
+        self._flatness: FlatnessCache | None = None
         self._tiles = {
             (int(keys[s, 0]), int(keys[s, 1])): (int(s), int(e))
             for s, e in zip(starts, ends, strict=True)
@@ -52,8 +57,22 @@ class PriorMap:
     def __len__(self) -> int:
         return len(self.points)
 
+    @property
+    def flatness(self) -> FlatnessCache:
+        """The per-point neighbourhood flatness of the map (computed lazily, kept)."""
+        if self._flatness is None:
+            from adaptive_slam.lidar.registration import FlatnessCache
+
+            self._flatness = FlatnessCache(self.points)
+        return self._flatness
+
     def crop(self, centre_xy: FloatArray, radius_m: float) -> FloatArray:
         """Map points within ``radius_m`` (horizontal distance) of ``centre_xy``."""
+        return self.points[self.crop_index(centre_xy, radius_m)]
+
+    def crop_index(self, centre_xy: FloatArray, radius_m: float) -> NDArray[np.int64]:
+        """Indices (into ``points``, ascending) of the points within ``radius_m`` (horizontal
+        distance) of ``centre_xy``."""
         cx, cy = float(centre_xy[0]), float(centre_xy[1])
         t = self.tile_m
         x0, x1 = int(np.floor((cx - radius_m) / t)), int(np.floor((cx + radius_m) / t))
@@ -65,10 +84,11 @@ class PriorMap:
             if (i, j) in self._tiles
         ]
         if not slices:
-            return np.zeros((0, 3))
-        pts = np.concatenate([self.points[s:e] for s, e in slices])
+            return np.zeros(0, np.int64)
+        idx = np.concatenate([np.arange(s, e, dtype=np.int64) for s, e in slices])
+        pts = self.points[idx]
         d2 = (pts[:, 0] - cx) ** 2 + (pts[:, 1] - cy) ** 2
-        return pts[d2 <= radius_m * radius_m]
+        return idx[d2 <= radius_m * radius_m]
 
     def save(self, path: Path, meta: dict[str, object]) -> None:
         """Write the map (float32 points) and its metadata atomically to an ``.npz`` file."""

@@ -3,23 +3,32 @@
 Every engine aligns a downsampled scan (sensor frame) to a :class:`Submap` (world frame) from an
 initial guess:
 
-- ``gicp`` (the racing pipeline's default), ``plane_icp``, ``icp``: small_gicp's registrations;
+- ``p2pl`` (the racing pipeline's default): Gauss–Newton point-to-plane for every feature point
+  whose map neighbourhood is a plane (``Submap.flatness`` ≤ 0.1), other pairs dropped;
 - ``p2pl_p2p``: the paper's eq. 1 — one Gauss–Newton problem with a point-to-plane residual for
   every planar feature point and a point-to-point residual for every edge feature point,
   correspondences re-found by small_gicp's KD-tree each iteration. Its normal matrix H at the
   initial guess is exactly the one whose diagonal the constrainability score is, so the pipeline
   reads c and the eigenvalue baseline from it at no extra cost;
+- ``gicp``, ``plane_icp``, ``icp``: small_gicp's registrations (small_gicp's ``PLANE_ICP`` is not
+  a scalar point-to-plane residual: it minimises ``‖n ⊙ (q − T p)‖²``, element-wise);
 - ``kiss_icp``: kiss-icp's robust point-to-point registration against a ``VoxelHashMap``.
 
-Why GICP is the default although the paper's residual is point-to-plane
-(``python benchmarks/engines.py``, BENCHMARKS.md section 6): on the default IMS race every other
-engine lost the walled start straight, where the car accelerates, within 17–39 scans (77–173 m)
-under both static configurations, while GICP held the first 300 scans under both. The reported
-residual ρ is point-to-plane whatever the engine.
+Why ``p2pl`` and not eq. 1 (``python benchmarks/engines.py``, BENCHMARKS.md section 6): on the
+walled straights of the IMS race the along-track direction is constrained only by the ground's
+undulation (Σ n_x² ≈ 0.005–0.02 over a scan). Eq. 1 loses it twice over: most "edge" points there
+are ground points labelled edges by the rough ground's curvature, and as point-to-point pairs on
+the 0.4 m map grid each adds unit stiffness along the track, so the estimate sticks to the
+(lagging) constant-velocity prediction; and the normals fitted on wall–ground junctions and wall
+ends are arbitrary, with along-track components of 0.05–0.2 that outweigh the true ground slope.
+Eq. 1 (and small_gicp's point-to-plane, point-to-point and kiss-icp) lost the start straight within
+17–39 scans under both static configurations; ``p2pl`` holds the whole first lap under both,
+GICP only under the conservative one. The reported residual ρ is point-to-plane whatever the
+engine.
 
-The libraries expose neither the mixed residual of eq. 1 nor their normal matrix at the initial
-guess (small_gicp reports H of its last iteration only; kiss-icp only the pose), which is why
-``p2pl_p2p`` is written here: numpy over small_gicp's C++ nearest-neighbour search.
+The libraries expose neither these residuals nor their normal matrix at the initial guess
+(small_gicp reports H of its last iteration only; kiss-icp only the pose), which is why the
+Gauss–Newton engines are written here: numpy over small_gicp's C++ nearest-neighbour search.
 """
 
 from __future__ import annotations
@@ -37,15 +46,65 @@ from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.constrainability import normal_matrix_unchecked
 
 FloatArray = NDArray[np.float64]
-EngineName = Literal["p2pl_p2p", "plane_icp", "gicp", "icp", "kiss_icp"]
-ENGINES: tuple[str, ...] = ("p2pl_p2p", "plane_icp", "gicp", "icp", "kiss_icp")
+EngineName = Literal["p2pl", "p2pl_p2p", "plane_icp", "gicp", "icp", "kiss_icp"]
+ENGINES: tuple[str, ...] = ("p2pl", "p2pl_p2p", "plane_icp", "gicp", "icp", "kiss_icp")
+#: The ``PlanePointGnEngine`` options of the ``p2pl`` engine: every matched feature point
+#: point-to-plane where the map is planar there (σ₀/σ₁ ≤ 0.1, separating the ground from
+#: wall–ground junctions and wall ends on the simulated tracks), the other pairs dropped.
+P2PL_OPTIONS: dict[str, object] = {"edge_residual": "plane", "flatness_max": 0.1}
+
+
+def neighbourhood_flatness(
+    points: FloatArray, tree: small_gicp.KdTree, query: NDArray[np.int64], k: int, threads: int
+) -> FloatArray:
+    """``σ₀/σ₁`` (square roots of the smallest and middle eigenvalues of the covariance of the
+    ``k`` nearest points of ``points``, the point included) of the points ``query``: near 0 where
+    the neighbourhood is a plane and a fitted normal is meaningful, towards 1 on lines, corners and
+    wall–ground junctions, where it is arbitrary. small_gicp keeps only regularised covariances, so
+    this is computed here."""
+    nb = np.asarray(tree.batch_knn_search(points[query], k, num_threads=threads)[0], np.int64)
+    nb = np.where(nb < 0, query[:, None], nb)  # fewer points than neighbours: repeat
+    neigh = points[nb]
+    centred = neigh - neigh.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", centred, centred) / k
+    sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(cov), 0.0))  # ascending
+    out: FloatArray = sigma[:, 0] / np.maximum(sigma[:, 1], 1e-12)
+    return out
+
+
+class FlatnessCache:
+    """``neighbourhood_flatness`` of the points of a whole (prior) map, computed on first use per
+    point over the map's own KD-tree and kept: a property of the map alone, so the same for every
+    submap and every lap (a submap's crop would truncate neighbourhoods at its border)."""
+
+    def __init__(self, points: FloatArray, k: int = 10) -> None:
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        self.k = int(k)
+        self._values = np.full(len(self.points), np.nan)
+        self._tree = small_gicp.KdTree(self.points, num_threads=1)
+
+    def __call__(self, idx: NDArray[np.int64]) -> FloatArray:
+        """Flatness of the map points ``idx``."""
+        todo = np.unique(idx[np.isnan(self._values[idx])])
+        if len(todo):
+            self._values[todo] = neighbourhood_flatness(self.points, self._tree, todo, self.k, 1)
+        out: FloatArray = self._values[idx]
+        return out
 
 
 class Submap:
     """A crop of the prior map prepared for registration: small_gicp cloud with normals and
     covariances, its KD-tree, and numpy views of points and normals (world frame)."""
 
-    def __init__(self, points: FloatArray, num_neighbors: int = 10, num_threads: int = 1) -> None:
+    def __init__(
+        self,
+        points: FloatArray,
+        num_neighbors: int = 10,
+        num_threads: int = 1,
+        flatness: tuple[FlatnessCache, NDArray[np.int64]] | None = None,
+    ) -> None:
+        """``flatness``: the prior map's :class:`FlatnessCache` and the map index of each of
+        ``points`` (the crop); without it, flatness is computed over the submap itself."""
         self.points = np.ascontiguousarray(points, dtype=np.float64)
         self.cloud = small_gicp.PointCloud(self.points)
         self.tree = small_gicp.KdTree(self.cloud, num_threads=num_threads)
@@ -57,6 +116,8 @@ class Submap:
         self.normal_ok = np.abs(np.linalg.norm(self.normals, axis=1) - 1.0) < 1e-3
         self._kiss_map: object | None = None
         self.num_threads = num_threads
+        self._flatness_source = flatness
+        self._flatness: FlatnessCache | None = None
 
     def __len__(self) -> int:
         return len(self.points)
@@ -87,6 +148,18 @@ class Submap:
         if edge_mask is not None:
             plane &= ~edge_mask
         return idx, ok, plane, ok & ~plane
+
+    def flatness(self, idx: NDArray[np.int64], num_neighbors: int = 10) -> FloatArray:
+        """:func:`neighbourhood_flatness` (k = ``num_neighbors``) of the submap points ``idx``,
+        from the prior map's cache when the submap was given one (with the same k), else
+        computed over the submap and cached per point."""
+        idx = np.asarray(idx, np.int64)
+        if self._flatness_source is not None and self._flatness_source[0].k == num_neighbors:
+            cache, map_index = self._flatness_source
+            return cache(map_index[idx])
+        if self._flatness is None or self._flatness.k != num_neighbors:
+            self._flatness = FlatnessCache(self.points, num_neighbors)
+        return self._flatness(idx)
 
     def kiss_map(self, voxel_size_m: float) -> object:
         """The submap as a kiss-icp ``VoxelHashMap`` (built lazily, once per submap)."""
@@ -152,7 +225,28 @@ class PlanePointGnEngine:
     becomes a point-to-point pair. The step solves ``(H + λ·diag(H)) ξ = −b`` (λ = ``damping``, a
     light Levenberg–Marquardt term, as small_gicp's optimiser, that keeps a direction the scene
     does not constrain at the guess instead of letting noise move it); convergence as small_gicp:
-    rotation step < ``rotation_eps`` rad and translation step < ``translation_eps`` m."""
+    rotation step < ``rotation_eps`` rad and translation step < ``translation_eps`` m, or a
+    2-cycle (a step that undoes the previous one to within 10 %: the pairs flip between two sets;
+    the pose is then taken half-way).
+
+    Options (the defaults are eq. 1 as above); they exist because on the walled IMS straight the
+    along-track direction is constrained only by the ground's undulation (Σ n_x² ≈ 0.005–0.02
+    over a scan) while eq. 1 loses it (``benchmarks/engines.py``):
+
+    - ``edge_residual="plane"``: edge points get the point-to-plane residual too. Most "edge"
+      points there are ground points (rough-ground curvature): as point-to-point pairs on the
+      0.4 m map grid each adds unit stiffness in every direction (≈ 90–400 along the track, 10⁴
+      times the ground's information), so the estimate sticks to the prediction;
+    - ``flatness_max``: a point-to-plane pair is kept only where its map neighbourhood is a plane,
+      ``Submap.flatness`` ≤ this (σ₀/σ₁ of its ``flatness_neighbors`` nearest map points; 0.1
+      separates the ground from wall–ground junctions and wall ends there); the other plane
+      pairs are dropped. The normals small_gicp fits on junctions have along-track components of
+      0.05–0.2 that outweigh the true ground slope (≈ 0.01) and bias the along-track estimate;
+    - ``plane_regularization`` ε: the plane residual's metric becomes ``n nᵀ + ε (I − n nᵀ)``
+      (GICP's 1e-3 ratio between normal and in-plane weights for a planar pair): a weak
+      point-to-point pull that keeps the barely observed along-track direction near the
+      prediction instead of following the ground-slope noise;
+    - ``point_weight``: weight of the point-to-point pairs."""
 
     name = "p2pl_p2p"
 
@@ -162,11 +256,35 @@ class PlanePointGnEngine:
         damping: float = 1e-3,
         rotation_eps: float = 0.1 * np.pi / 180.0,
         translation_eps: float = 1e-3,
+        edge_residual: Literal["point", "plane"] = "point",
+        flatness_max: float | None = None,
+        flatness_neighbors: int = 10,
+        plane_regularization: float = 0.0,
+        point_weight: float = 1.0,
     ) -> None:
+        if edge_residual not in ("point", "plane"):
+            raise ConfigError(f"edge_residual={edge_residual!r}: use 'point' or 'plane'")
+        if not 0.0 <= plane_regularization <= 1.0:
+            raise ConfigError(f"plane_regularization={plane_regularization!r}: use one in [0, 1]")
+        if point_weight < 0.0:
+            raise ConfigError(f"point_weight={point_weight!r}: use one ≥ 0")
         self.num_threads = num_threads
         self.damping = damping
         self.rotation_eps = rotation_eps
         self.translation_eps = translation_eps
+        self.edge_residual = edge_residual
+        self.flatness_max = flatness_max
+        self.flatness_neighbors = int(flatness_neighbors)
+        self.plane_regularization = float(plane_regularization)
+        self.point_weight = float(point_weight)
+        # only eq. 1 itself forms the paper's split (planar → point-to-plane, edge →
+        # point-to-point, all pairs, unit weights), whose H at the guess the score can reuse
+        self.forms_score_hessian = (
+            edge_residual == "point"
+            and flatness_max is None
+            and self.plane_regularization == 0.0
+            and self.point_weight == 1.0
+        )
 
     def align(
         self,
@@ -185,12 +303,31 @@ class PlanePointGnEngine:
         pose = np.array(initial_guess, dtype=np.float64)
         initial: InitialLinearization | None = None
         converged, iterations = False, 0
+        xi_prev: FloatArray | None = None
         for it in range(max(int(max_iterations), 1)):
             R, t = pose[:3, :3], pose[:3, 3]
             world = src @ R.T + t
-            idx, _, plane, point = submap.pairs(world, max_correspondence_distance_m, edge)
-            H, b = _plane_point_system(src, world, submap, idx, plane, point, R)
-            if initial is None:
+            idx, _, plane, point = submap.pairs(
+                world,
+                max_correspondence_distance_m,
+                None if self.edge_residual == "plane" else edge,
+            )
+            if self.flatness_max is not None and plane.any():
+                flat = submap.flatness(idx[plane], self.flatness_neighbors) <= self.flatness_max
+                plane = plane.copy()
+                plane[np.flatnonzero(plane)[~flat]] = False
+            H, b = _plane_point_system(
+                src,
+                world,
+                submap,
+                idx,
+                plane,
+                point,
+                R,
+                self.plane_regularization,
+                self.point_weight,
+            )
+            if it == 0 and self.forms_score_hessian:
                 initial = InitialLinearization(H.copy(), int(plane.sum()), int(point.sum()))
             iterations = it + 1
             if not (plane.any() or point.any()):
@@ -200,6 +337,13 @@ class PlanePointGnEngine:
                 xi = -np.linalg.solve(damped, b)
             except np.linalg.LinAlgError:
                 break
+            if xi_prev is not None and np.linalg.norm(xi + xi_prev) < 0.1 * np.linalg.norm(xi):
+                # a 2-cycle: the step undoes the previous one (nearest-neighbour pairs, or the
+                # flatness gate, flipping between two sets in a weakly constrained direction);
+                # stop half-way between the two poses, as converged
+                pose = pose @ se3.exp_se3(0.5 * xi)
+                converged = True
+                break
             pose = pose @ se3.exp_se3(xi)
             if (
                 np.linalg.norm(xi[:3]) < self.rotation_eps
@@ -207,6 +351,7 @@ class PlanePointGnEngine:
             ):
                 converged = True
                 break
+            xi_prev = xi
         elapsed = 1e3 * (time.perf_counter() - start)
         return AlignResult(pose, iterations, converged, elapsed, initial)
 
@@ -219,23 +364,39 @@ def _plane_point_system(
     plane: NDArray[np.bool_],
     point: NDArray[np.bool_],
     R: FloatArray,
+    plane_regularization: float = 0.0,
+    point_weight: float = 1.0,
 ) -> tuple[FloatArray, FloatArray]:
-    """``H = Σ JᵀJ`` and ``b = Σ Jᵀr`` (sensor-frame Jacobians, see ``PlanePointGnEngine``)."""
+    """``H = Σ JᵀWJ`` and ``b = Σ JᵀWr`` (sensor-frame Jacobians, see ``PlanePointGnEngine``):
+    W = 1 for the plane rows and ``point_weight``·I for the point pairs; a plane pair's metric
+    ``n nᵀ`` becomes ``(1 − ε) n nᵀ + ε I`` with ε = ``plane_regularization``."""
     n = submap.normals[idx[plane]]
     n_s = n @ R  # Rᵀ n, row-wise
     p_pl, p_pp = src[plane], src[point]
-    H = normal_matrix_unchecked(p_pl, n_s, p_pp)
+    eps = plane_regularization
+    no_points = np.zeros((0, 3))
+    H = (1.0 - eps) * normal_matrix_unchecked(p_pl, n_s, no_points)
+    if len(p_pp) and point_weight > 0.0:
+        H += point_weight * normal_matrix_unchecked(no_points, no_points, p_pp)
+    if eps > 0.0 and len(p_pl):
+        H += eps * normal_matrix_unchecked(no_points, no_points, p_pl)
     b = np.zeros(6)
     if len(p_pl):
-        r = np.einsum("ij,ij->i", world[plane] - submap.points[idx[plane]], n)
-        b[:3] += np.cross(p_pl, n_s).T @ r
-        b[3:] += n_s.T @ r
-    if len(p_pp):
-        # Jᵀr of J = [−[p]×, I]: [Σ p × r_s, Σ r_s] with r_s = Rᵀ r
-        r_s = (world[point] - submap.points[idx[point]]) @ R
-        b[:3] += np.cross(p_pp, r_s).sum(axis=0)
-        b[3:] += r_s.sum(axis=0)
+        diff = world[plane] - submap.points[idx[plane]]
+        r = np.einsum("ij,ij->i", diff, n)
+        b[:3] += (1.0 - eps) * (np.cross(p_pl, n_s).T @ r)
+        b[3:] += (1.0 - eps) * (n_s.T @ r)
+        if eps > 0.0:
+            b += eps * _point_gradient(p_pl, diff @ R)
+    if len(p_pp) and point_weight > 0.0:
+        r_s = (world[point] - submap.points[idx[point]]) @ R  # Rᵀ r
+        b += point_weight * _point_gradient(p_pp, r_s)
     return H, b
+
+
+def _point_gradient(p: FloatArray, r_s: FloatArray) -> FloatArray:
+    """Jᵀr summed over point-to-point pairs, J = [−[p]×, I]: [Σ p × r_s, Σ r_s] (r_s = Rᵀ r)."""
+    return np.concatenate([np.cross(p, r_s).sum(axis=0), r_s.sum(axis=0)])
 
 
 class SmallGicpEngine:
@@ -321,13 +482,17 @@ class KissIcpEngine:
 
 
 def make_engine(name: str, num_threads: int = 1) -> RegistrationEngine:
-    """Engine by name: ``gicp`` (the front-end's default), ``plane_icp``, ``icp`` (small_gicp),
-    ``p2pl_p2p`` (the paper's eq. 1) or ``kiss_icp``."""
+    """Engine by name: ``p2pl`` (the front-end's default), ``p2pl_p2p`` (the paper's eq. 1),
+    ``gicp``, ``plane_icp``, ``icp`` (small_gicp) or ``kiss_icp``."""
+    if name == "p2pl":
+        engine = PlanePointGnEngine(num_threads=num_threads, **P2PL_OPTIONS)  # type: ignore[arg-type]
+        engine.name = "p2pl"
+        return engine
     if name == "p2pl_p2p":
         return PlanePointGnEngine(num_threads=num_threads)
     if name in ("plane_icp", "gicp", "icp"):
-        engine: RegistrationEngine = SmallGicpEngine(name, num_threads)  # type: ignore[arg-type]
-        return engine
+        small: RegistrationEngine = SmallGicpEngine(name, num_threads)  # type: ignore[arg-type]
+        return small
     if name == "kiss_icp":
         return KissIcpEngine(num_threads=num_threads)
     raise ConfigError(f"registration engine {name!r}: use one of {', '.join(ENGINES)}")
