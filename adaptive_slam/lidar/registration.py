@@ -351,7 +351,7 @@ class PlanePointGnEngine:
             ):
                 converged = True
                 break
-            xi_prev = xi
+            xi_prev = np.asarray(xi, dtype=np.float64)
         elapsed = 1e3 * (time.perf_counter() - start)
         return AlignResult(pose, iterations, converged, elapsed, initial)
 
