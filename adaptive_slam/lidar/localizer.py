@@ -77,15 +77,17 @@ class CostModel:
 
     Fitted to the measured per-scan time (feature stage, de-skew, downsampling, submap rebuild,
     score, registration) by ``benchmarks/frontend_cost.py`` on three configurations, 600 scans of
-    IMS on the 2-core development machine: R² = 0.996, 31 / 52 / 103 ms measured against
-    32 / 51 / 103 ms modelled (BENCHMARKS.md). The reward's time term reads this model, so it
-    is reproducible and sits on the paper's 20 ms budget scale: the efficient configuration costs
-    about 1.5 budgets, the conservative one about 5."""
+    IMS with the default ``p2pl`` engine on the 2-core development machine: R² = 0.877 per scan
+    (the engine's first touch of a map point computes its flatness, a per-scan spike the model
+    does not see), 35.9 / 50.2 / 98.5 ms measured against 36.3 / 50.4 / 97.9 ms modelled
+    (BENCHMARKS.md section 7). The reward's time term reads this model, so it is reproducible
+    and sits on the paper's 20 ms budget scale: the efficient configuration costs about 1.8
+    budgets, the conservative one about 5."""
 
-    ms_per_point_iter: float = 5.29e-4
-    ms_per_map_point: float = 1.024e-3
-    ms_per_raw_point: float = 8.54e-4
-    ms_fixed: float = -22.3
+    ms_per_point_iter: float = 6.439e-4
+    ms_per_map_point: float = 1.085e-3
+    ms_per_raw_point: float = 4.838e-4
+    ms_fixed: float = 2.92
 
     def __call__(self, n_raw: int, n_down: int, iterations: int, n_map_rebuilt: int) -> float:
         cost = (
