@@ -13,8 +13,10 @@ One scan, in order (the stage each parameter acts on in brackets):
    ``max_range_m`` + margin, rebuilt when ``map_update_interval`` scans have passed AND the car
    moved ``keyframe_spacing_m`` since the last rebuild (normals/covariances recomputed: real cost);
 5. registration (``max_correspondence_distance_m`` = the local-map search radius,
-   ``max_iterations``) by GICP (default; see ``registration`` for why) / point-to-plane ICP /
-   the paper's mixed point-to-plane + point-to-point Gauss–Newton / kiss-icp;
+   ``max_iterations``) by ``p2pl`` (default: Gauss–Newton point-to-plane for every feature
+   point whose map neighbourhood is planar; see ``registration`` for why) / the paper's mixed
+   point-to-plane + point-to-point Gauss–Newton / small_gicp's GICP, point-to-plane or
+   point-to-point / kiss-icp;
 6. constrainability score c from the correspondences at the initial guess (planar points →
    point-to-plane, edge points → point-to-point; formed here, or taken from the ``p2pl_p2p``
    engine's first iteration, which forms exactly these) and the eigenvalues of H = JᵀJ;
