@@ -354,3 +354,12 @@ def test_fake_se3_pipeline() -> None:
 def test_source_with_one_scan_is_rejected() -> None:
     with pytest.raises(ConfigError, match="fewer than 2 scans"):
         ParamAdaptEnv(lambda s: _Fake3D(s.initial_pose()), _Source3D(["ok"])).reset()
+
+
+def test_race_env_engine_override_is_checked() -> None:
+    # env.engine replaces the frontend file's registration engine; a wrong name is refused
+    # (naming the key and the choices) before the prior map is surveyed
+    from adaptive_slam.envs.race import make_race_env
+
+    with pytest.raises(ConfigError, match=r"env\.engine='gcip'.*gicp"):
+        make_race_env(engine="gcip")

@@ -124,6 +124,7 @@ class RaceEnvSchema:
     _target_: str = "adaptive_slam.envs.race.make_race_env"
     track: str = MISSING
     frontend: str = MISSING
+    engine: str | None = MISSING
     reward: Any = MISSING
     context: Context = MISSING
     seed: int = MISSING

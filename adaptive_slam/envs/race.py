@@ -11,6 +11,7 @@ still (``standstill_s``, the paper's 5 s warm start of the online learner).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -20,8 +21,10 @@ from numpy.typing import NDArray
 from adaptive_slam.config_build import build_dataclass
 from adaptive_slam.envs.param_adapt import ParamAdaptEnv
 from adaptive_slam.envs.reward import RewardConfig
+from adaptive_slam.errors import ConfigError
 from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig
 from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, scan_motion, scans_of_drive
+from adaptive_slam.lidar.registration import ENGINES
 from adaptive_slam.sim.vehicle import Drive
 
 FloatArray = NDArray[np.float64]
@@ -32,8 +35,6 @@ def load_frontend(name: str) -> FrontEndConfig:
     import importlib.resources
 
     from omegaconf import OmegaConf
-
-    from adaptive_slam.errors import ConfigError
 
     root = importlib.resources.files("adaptive_slam.conf") / "frontend"
     path = root / f"{name}.yaml"
@@ -94,6 +95,7 @@ class RaceLapSource:
 def make_race_env(
     track: str = "IMS",
     frontend: str = "initial_tuned",
+    engine: str | None = None,
     reward: RewardConfig | None = None,
     context: str = "constrainability",
     seed: int = 0,
@@ -107,16 +109,21 @@ def make_race_env(
 ) -> ParamAdaptEnv:
     """The race-track parameter-adaptation environment.
 
-    ``frontend`` names the starting configuration (``conf/frontend/``); ``scenario`` overrides
+    ``frontend`` names the starting configuration (``conf/frontend/``), ``engine`` replaces its
+    registration engine (a name of ``lidar.registration.ENGINES``); ``scenario`` overrides
     :class:`ScenarioConfig` keys (e.g. ``{"world": {"ground_roughness_m": 0.03}}``); ``laps`` is
     informational for the trainer (one episode = one lap); ``standstill_s`` the warm-start
     standstill before the first lap."""
     del laps  # one episode per lap; the trainer decides how many steps to run
+    if engine is not None and engine not in ENGINES:  # checked before the (slow) map survey
+        raise ConfigError(f"env.engine={engine!r}: use one of {', '.join(ENGINES)}")
     values: dict[str, Any] = {"track": track, **(scenario or {})}
     scen_cfg = build_dataclass(ScenarioConfig, values, "env.scenario")
     scen = RaceScenario(scen_cfg, map_cache=Path(map_cache) if map_cache else None)
     prior = scen.prior_map()
     fe = load_frontend(frontend)
+    if engine is not None:
+        fe = dataclasses.replace(fe, engine=engine)
     source = RaceLapSource(scen, seed=seed, standstill_s=standstill_s)
 
     def factory(src: Any) -> AdaptiveLocalizer:

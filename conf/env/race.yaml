@@ -11,6 +11,7 @@ env:
   _target_: adaptive_slam.envs.race.make_race_env
   track: IMS                   # a name of ../shared/data/tracks (embedded: IMS) or a TUMFTM csv
   frontend: initial_tuned      # the starting parameters: a file of conf/frontend/
+  engine: null                 # registration engine (null: the frontend file's, p2pl); e.g. gicp
   reward: ${reward}
   context: ${controller.context}
   seed: ${seed}
