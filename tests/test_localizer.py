@@ -219,13 +219,8 @@ def test_pipeline_score_equals_the_paper_formula(scenario: RaceScenario) -> None
     )
 
 
-def test_plane_point_engine_recovers_a_known_transform() -> None:
-    # eq. 1 on a cluttered scene (boxes on a ground plane): planar points point-to-plane, the
-    # rest point-to-point; the known offset is recovered and H at the guess is the paper's
-    from adaptive_slam.lidar.constrainability import normal_matrix
-    from adaptive_slam.lidar.registration import PlanePointGnEngine, Submap
-
-    rng = np.random.default_rng(0)
+def boxes_on_ground(rng: np.random.Generator, ground_noise_m: float) -> np.ndarray:
+    """A cluttered scene: the faces of 150 boxes (150 points each) on a 60 m ground plane."""
     faces = []
     for _ in range(150):
         centre = np.r_[rng.uniform(-25, 25, 2), rng.uniform(0.5, 2.0)]
@@ -233,8 +228,19 @@ def test_plane_point_engine_recovers_a_known_transform() -> None:
         axis = rng.integers(0, 3, 150)
         f[np.arange(150), axis] = np.sign(f[np.arange(150), axis]) * 0.5
         faces.append(centre + f * rng.uniform(0.5, 2.0, 3))
-    ground = np.c_[rng.uniform(-30, 30, (8000, 2)), np.zeros(8000)]
-    world = np.vstack([*faces, ground])
+    z = rng.normal(0, ground_noise_m, 8000) if ground_noise_m > 0 else np.zeros(8000)
+    ground = np.c_[rng.uniform(-30, 30, (8000, 2)), z]
+    return np.vstack([*faces, ground])
+
+
+def test_plane_point_engine_recovers_a_known_transform() -> None:
+    # eq. 1 on a cluttered scene (boxes on a ground plane): planar points point-to-plane, the
+    # rest point-to-point; the known offset is recovered and H at the guess is the paper's
+    from adaptive_slam.lidar.constrainability import normal_matrix
+    from adaptive_slam.lidar.registration import PlanePointGnEngine, Submap
+
+    rng = np.random.default_rng(0)
+    world = boxes_on_ground(rng, ground_noise_m=0.0)
     submap = Submap(world)
     truth = se3.from_xyz_ypr([0.25, -0.15, 0.03], 0.02, 0.01, -0.005)
     pick = rng.choice(len(world), 2500, replace=False)
@@ -295,15 +301,7 @@ def test_default_point_to_plane_engine_recovers_a_known_transform() -> None:
     from adaptive_slam.lidar.registration import Submap, make_engine
 
     rng = np.random.default_rng(1)
-    faces = []
-    for _ in range(150):
-        centre = np.r_[rng.uniform(-25, 25, 2), rng.uniform(0.5, 2.0)]
-        f = rng.uniform(-0.5, 0.5, (150, 3))
-        axis = rng.integers(0, 3, 150)
-        f[np.arange(150), axis] = np.sign(f[np.arange(150), axis]) * 0.5
-        faces.append(centre + f * rng.uniform(0.5, 2.0, 3))
-    ground = np.c_[rng.uniform(-30, 30, (8000, 2)), rng.normal(0, 0.005, 8000)]
-    world = np.vstack([*faces, ground])
+    world = boxes_on_ground(rng, ground_noise_m=0.005)
     truth = se3.from_xyz_ypr([0.25, -0.15, 0.03], 0.02, 0.01, -0.005)
     pick = rng.choice(len(world), 2500, replace=False)
     source = se3.transform_points(se3.inverse(truth), world[pick] + rng.normal(0, 0.005, (2500, 3)))
