@@ -226,8 +226,8 @@ class PlanePointGnEngine:
     light Levenberg–Marquardt term, as small_gicp's optimiser, that keeps a direction the scene
     does not constrain at the guess instead of letting noise move it); convergence as small_gicp:
     rotation step < ``rotation_eps`` rad and translation step < ``translation_eps`` m, or a
-    2-cycle (a step that undoes the previous one to within 10 %: the pairs flip between two sets;
-    the pose is then taken half-way).
+    2-cycle (two steps running that each undo the previous one to within 10 %: the pairs flip
+    between two sets; the pose is then taken half-way).
 
     Options (the defaults are eq. 1 as above); they exist because on the walled IMS straight the
     along-track direction is constrained only by the ground's undulation (Σ n_x² ≈ 0.005–0.02
@@ -304,6 +304,7 @@ class PlanePointGnEngine:
         initial: InitialLinearization | None = None
         converged, iterations = False, 0
         xi_prev: FloatArray | None = None
+        reversals = False
         for it in range(max(int(max_iterations), 1)):
             R, t = pose[:3, :3], pose[:3, 3]
             world = src @ R.T + t
@@ -337,13 +338,18 @@ class PlanePointGnEngine:
                 xi = -np.linalg.solve(damped, b)
             except np.linalg.LinAlgError:
                 break
-            if xi_prev is not None and np.linalg.norm(xi + xi_prev) < 0.1 * np.linalg.norm(xi):
-                # a 2-cycle: the step undoes the previous one (nearest-neighbour pairs, or the
-                # flatness gate, flipping between two sets in a weakly constrained direction);
-                # stop half-way between the two poses, as converged
+            reversed_ = xi_prev is not None and bool(
+                np.linalg.norm(xi + xi_prev) < 0.1 * np.linalg.norm(xi)
+            )
+            if reversed_ and reversals:
+                # a 2-cycle: the step undoes the previous one, twice running (nearest-neighbour
+                # pairs, or the flatness gate, flipping between two sets in a weakly
+                # constrained direction); stop half-way between the two poses, as converged. A
+                # single reversal is left alone: a damped oscillation still converges.
                 pose = pose @ se3.exp_se3(0.5 * xi)
                 converged = True
                 break
+            reversals = reversed_
             pose = pose @ se3.exp_se3(xi)
             if (
                 np.linalg.norm(xi[:3]) < self.rotation_eps
