@@ -3,10 +3,11 @@
 Localizes the first ``--scans`` scans of lap 0 of the default IMS race (seed 0; lap 0 has 993
 scans; it starts on a walled straight at 49 m/s and brakes to 45 m/s within the first 70 m) with
 each engine under each static configuration, and reports how far each got before the 3 m
-failure, its maximum error and its registration time. This is the measurement behind the
-front-end's default engine (``p2pl``) and behind the others being options. Usage::
+failure, its maximum error and its registration time; with BENCHMARKS.md section 5's sweep
+it is the measurement behind the front-end's default engine (GICP) and the others being
+options. Usage::
 
-    python benchmarks/engines.py [--scans 300] [--engines p2pl gicp p2pl_p2p ...]
+    python benchmarks/engines.py [--scans 300] [--engines gicp p2pl p2pl_p2p ...]
         [--configs initial_tuned conservative]
 """
 

@@ -176,8 +176,9 @@ def test_real_pair_registration() -> None:
         return np.asarray(small_gicp.voxelgrid_sampling(points, 0.25).points())[:, :3]
 
     sub = Submap(centroids(target))
-    # the pipeline's default engine and GICP; measured 2.6 / 2.5 cm, 0.24° / 0.24°
-    for engine in (FrontEndConfig().engine, "gicp"):
+    # the pipeline's default engine (GICP) and the point-to-plane one; measured 2.5 / 2.6 cm,
+    # 0.24° / 0.24°
+    for engine in (FrontEndConfig().engine, "p2pl"):
         res = make_engine(engine).align(centroids(source), sub, np.eye(4), 1.0, 50)
         assert se3.translation_error(res.pose, ref) < 0.03, engine
         assert np.degrees(se3.rotation_error_rad(res.pose, ref)) < 0.3, engine
@@ -294,10 +295,10 @@ def test_flatness_separates_planes_from_junctions() -> None:
     np.testing.assert_array_equal(sub_cached.flatness(rev), cache(junction))
 
 
-def test_default_point_to_plane_engine_recovers_a_known_transform() -> None:
-    # the racing default: every matched point point-to-plane where the map is planar; on boxes
-    # on a ground plane the known offset is recovered; it does not form the paper's split, so
-    # it hands the score no H (the pipeline forms the score's pairs itself)
+def test_flat_point_to_plane_engine_recovers_a_known_transform() -> None:
+    # p2pl: every matched point point-to-plane where the map is planar; on boxes on a ground
+    # plane the known offset is recovered; it does not form the paper's split, so it hands the
+    # score no H (the pipeline forms the score's pairs itself)
     from adaptive_slam.lidar.registration import Submap, make_engine
 
     rng = np.random.default_rng(1)
@@ -305,7 +306,7 @@ def test_default_point_to_plane_engine_recovers_a_known_transform() -> None:
     truth = se3.from_xyz_ypr([0.25, -0.15, 0.03], 0.02, 0.01, -0.005)
     pick = rng.choice(len(world), 2500, replace=False)
     source = se3.transform_points(se3.inverse(truth), world[pick] + rng.normal(0, 0.005, (2500, 3)))
-    engine = make_engine(FrontEndConfig().engine)
+    engine = make_engine("p2pl")
     assert engine.name == "p2pl"
     res = engine.align(source, Submap(world), np.eye(4), 1.0, 30, edge_mask=rng.random(2500) < 0.2)
     assert res.converged and res.iterations < 30

@@ -13,10 +13,9 @@ One scan, in order (the stage each parameter acts on in brackets):
    ``max_range_m`` + margin, rebuilt when ``map_update_interval`` scans have passed AND the car
    moved ``keyframe_spacing_m`` since the last rebuild (normals/covariances recomputed: real cost);
 5. registration (``max_correspondence_distance_m`` = the local-map search radius,
-   ``max_iterations``) by ``p2pl`` (default: Gauss–Newton point-to-plane for every feature
-   point whose map neighbourhood is planar; see ``registration`` for why) / the paper's mixed
-   point-to-plane + point-to-point Gauss–Newton / small_gicp's GICP, point-to-plane or
-   point-to-point / kiss-icp;
+   ``max_iterations``) by small_gicp's GICP (default; see ``registration`` for why) /
+   flatness-gated point-to-plane Gauss–Newton ``p2pl`` / the paper's mixed point-to-plane +
+   point-to-point Gauss–Newton / small_gicp's point-to-plane or point-to-point / kiss-icp;
 6. constrainability score c from the correspondences at the initial guess (planar points →
    point-to-plane, edge points → point-to-point; formed here, or taken from the ``p2pl_p2p``
    engine's first iteration, which forms exactly these) and the eigenvalues of H = JᵀJ;
@@ -79,17 +78,15 @@ class CostModel:
 
     Fitted to the measured per-scan time (feature stage, de-skew, downsampling, submap rebuild,
     score, registration) by ``benchmarks/frontend_cost.py`` on three configurations, 600 scans of
-    IMS with the default ``p2pl`` engine on the 2-core development machine: R² = 0.877 per scan
-    (the engine's first touch of a map point computes its flatness, a per-scan spike the model
-    does not see), 35.9 / 50.2 / 98.5 ms measured against 36.3 / 50.4 / 97.9 ms modelled
-    (BENCHMARKS.md section 7). The reward's time term reads this model, so it is reproducible
-    and sits on the paper's 20 ms budget scale: the efficient configuration costs about 1.8
-    budgets, the conservative one about 5."""
+    IMS with the default GICP engine on the 2-core development machine: R² = 0.996, 31 / 52 /
+    103 ms measured against 32 / 51 / 103 ms modelled (BENCHMARKS.md). The reward's time term
+    reads this model, so it is reproducible and sits on the paper's 20 ms budget scale: the
+    efficient configuration costs about 1.5 budgets, the conservative one about 5."""
 
-    ms_per_point_iter: float = 6.439e-4
-    ms_per_map_point: float = 1.085e-3
-    ms_per_raw_point: float = 4.838e-4
-    ms_fixed: float = 2.92
+    ms_per_point_iter: float = 5.29e-4
+    ms_per_map_point: float = 1.024e-3
+    ms_per_raw_point: float = 8.54e-4
+    ms_fixed: float = -22.3
 
     def __call__(self, n_raw: int, n_down: int, iterations: int, n_map_rebuilt: int) -> float:
         cost = (
@@ -108,7 +105,7 @@ class FrontEndConfig:
     ``params`` holds the initial values of the adaptable parameters (names of
     :data:`PARAM_SPACE`; missing ones take the defaults below)."""
 
-    engine: str = "p2pl"
+    engine: str = "gicp"
     params: dict[str, float] = field(default_factory=dict)
     min_range_m: float = 2.0
     submap_margin_m: float = 20.0

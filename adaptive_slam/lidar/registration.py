@@ -3,27 +3,31 @@
 Every engine aligns a downsampled scan (sensor frame) to a :class:`Submap` (world frame) from an
 initial guess:
 
-- ``p2pl`` (the racing pipeline's default): Gauss–Newton point-to-plane for every feature point
-  whose map neighbourhood is a plane (``Submap.flatness`` ≤ 0.1), other pairs dropped;
+- ``gicp`` (the racing pipeline's default), ``plane_icp``, ``icp``: small_gicp's registrations
+  (small_gicp's ``PLANE_ICP`` is not a scalar point-to-plane residual: it minimises
+  ``‖n ⊙ (q − T p)‖²``, element-wise);
+- ``p2pl``: Gauss–Newton point-to-plane for every feature point whose map neighbourhood is a
+  plane (``Submap.flatness`` ≤ 0.1), other pairs dropped — the best point-to-plane engine found;
 - ``p2pl_p2p``: the paper's eq. 1 — one Gauss–Newton problem with a point-to-plane residual for
   every planar feature point and a point-to-point residual for every edge feature point,
   correspondences re-found by small_gicp's KD-tree each iteration. Its normal matrix H at the
   initial guess is exactly the one whose diagonal the constrainability score is, so the pipeline
   reads c and the eigenvalue baseline from it at no extra cost;
-- ``gicp``, ``plane_icp``, ``icp``: small_gicp's registrations (small_gicp's ``PLANE_ICP`` is not
-  a scalar point-to-plane residual: it minimises ``‖n ⊙ (q − T p)‖²``, element-wise);
 - ``kiss_icp``: kiss-icp's robust point-to-point registration against a ``VoxelHashMap``.
 
-Why ``p2pl`` and not eq. 1 (``python benchmarks/engines.py``, BENCHMARKS.md section 6): on the
-walled straights of the IMS race the along-track direction is constrained only by the ground's
-undulation (Σ n_x² ≈ 0.005–0.02 over a scan). Eq. 1 loses it twice over: most "edge" points there
-are ground points labelled edges by the rough ground's curvature, and as point-to-point pairs on
-the 0.4 m map grid each adds unit stiffness along the track, so the estimate sticks to the
-(lagging) constant-velocity prediction; and the normals fitted on wall–ground junctions and wall
-ends are arbitrary, with along-track components of 0.05–0.2 that outweigh the true ground slope.
-Eq. 1 (and small_gicp's point-to-plane, point-to-point and kiss-icp) lost the start straight within
-17–39 scans under both static configurations; ``p2pl`` holds the whole first lap under both,
-GICP only under the conservative one. The reported residual ρ is point-to-plane whatever the
+Why GICP is the default although the paper's residual is point-to-plane (BENCHMARKS.md sections
+5 and 6). On the walled straights of the IMS race the along-track direction is constrained
+almost only by the ground's undulation (Σ n_x² ≈ 0.005–0.02 over a scan). Eq. 1 loses it: most
+"edge" points there are ground points labelled edges by the rough ground's curvature, and as
+point-to-point pairs on the 0.4 m map grid each adds unit stiffness along the track, so the
+estimate sticks to the (lagging) constant-velocity prediction; and the normals fitted on
+wall–ground junctions and wall ends are arbitrary, with along-track components that outweigh the
+true ground slope. Eq. 1, small_gicp's point-to-plane and point-to-point and kiss-icp lost the
+start straight within 17–39 scans. ``p2pl`` removes both causes and holds it, but without
+GICP's regularisation its along-track estimate follows the ground-slope noise at constant speed:
+over 5 laps on 5 tracks the conservative configuration failed 17/25 laps with it, 8/25 with
+GICP (with a 1e-4 in-plane regularisation, ``plane_regularization``, it still failed 5/5 laps on
+Oschersleben, where GICP failed none). The reported residual ρ is point-to-plane whatever the
 engine.
 
 The libraries expose neither these residuals nor their normal matrix at the initial guess
@@ -46,8 +50,8 @@ from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.constrainability import normal_matrix_unchecked
 
 FloatArray = NDArray[np.float64]
-EngineName = Literal["p2pl", "p2pl_p2p", "plane_icp", "gicp", "icp", "kiss_icp"]
-ENGINES: tuple[str, ...] = ("p2pl", "p2pl_p2p", "plane_icp", "gicp", "icp", "kiss_icp")
+EngineName = Literal["gicp", "p2pl", "p2pl_p2p", "plane_icp", "icp", "kiss_icp"]
+ENGINES: tuple[str, ...] = ("gicp", "p2pl", "p2pl_p2p", "plane_icp", "icp", "kiss_icp")
 #: The ``PlanePointGnEngine`` options of the ``p2pl`` engine: every matched feature point
 #: point-to-plane where the map is planar there (σ₀/σ₁ ≤ 0.1, separating the ground from
 #: wall–ground junctions and wall ends on the simulated tracks), the other pairs dropped.
@@ -488,8 +492,8 @@ class KissIcpEngine:
 
 
 def make_engine(name: str, num_threads: int = 1) -> RegistrationEngine:
-    """Engine by name: ``p2pl`` (the front-end's default), ``p2pl_p2p`` (the paper's eq. 1),
-    ``gicp``, ``plane_icp``, ``icp`` (small_gicp) or ``kiss_icp``."""
+    """Engine by name: ``gicp`` (the front-end's default), ``plane_icp``, ``icp`` (small_gicp),
+    ``p2pl`` (flatness-gated point-to-plane), ``p2pl_p2p`` (the paper's eq. 1) or ``kiss_icp``."""
     if name == "p2pl":
         engine = PlanePointGnEngine(num_threads=num_threads, **P2PL_OPTIONS)  # type: ignore[arg-type]
         engine.name = "p2pl"

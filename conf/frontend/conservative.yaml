@@ -1,7 +1,7 @@
 # Static front-end configuration "conservative" (the racing paper's Static*): robust and heavy.
 # Fine voxels, the full range, a wide search radius and frequent submap updates keep distant and
 # small structure, at a clearly higher cost per scan.
-engine: p2pl                 # p2pl | p2pl_p2p | gicp | plane_icp | icp | kiss_icp (BENCHMARKS.md §6)
+engine: gicp                 # gicp | p2pl | p2pl_p2p | plane_icp | icp | kiss_icp (BENCHMARKS.md §5–6)
 params:
   voxel_size_m: 1.0
   edge_threshold: 0.005

@@ -1,7 +1,7 @@
 # Static front-end configuration "initial_tuned": efficient, tuned on the start area of a walled
 # oval (the racing paper's static baseline). Coarse voxels, short range, a narrow search radius and
 # rare submap updates keep the compute low; in open stretches it keeps too little structure.
-engine: p2pl                 # p2pl | p2pl_p2p | gicp | plane_icp | icp | kiss_icp (BENCHMARKS.md §6)
+engine: gicp                 # gicp | p2pl | p2pl_p2p | plane_icp | icp | kiss_icp (BENCHMARKS.md §5–6)
 params:
   voxel_size_m: 3.0
   edge_threshold: 0.005
