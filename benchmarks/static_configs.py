@@ -19,7 +19,9 @@ import time
 from pathlib import Path
 
 
-def run_one(track: str, config: str, laps: int, seed: int, out: Path, force: bool) -> dict:
+def run_one(
+    track: str, config: str, laps: int, seed: int, out: Path, force: bool, engine: str | None = None
+) -> dict:
     folder = out / f"{track}-{config}"
     metrics = folder / "metrics.json"
     if metrics.exists() and not force:
@@ -39,6 +41,7 @@ def run_one(track: str, config: str, laps: int, seed: int, out: Path, force: boo
         config,
         "--out",
         str(folder),
+        *([f"frontend.engine={engine}"] if engine else []),
         "--no-progress",
     ]
     start = time.perf_counter()
@@ -106,11 +109,12 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("outputs/static"))
     ap.add_argument("--force", action="store_true")
+    ap.add_argument("--engine", default=None, help="registration engine (default: the files')")
     args = ap.parse_args()
     rows = []
     for track in args.tracks:
         for config in args.configs:
-            data = run_one(track, config, args.laps, args.seed, args.out, args.force)
+            data = run_one(track, config, args.laps, args.seed, args.out, args.force, args.engine)
             rows.append(with_model_cost(data, args.out / f"{track}-{config}"))
             text = table(rows)
             args.out.mkdir(parents=True, exist_ok=True)
