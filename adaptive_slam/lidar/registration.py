@@ -85,12 +85,15 @@ class FlatnessCache:
         self.points = np.ascontiguousarray(points, dtype=np.float64)
         self.k = int(k)
         self._values = np.full(len(self.points), np.nan)
-        self._tree = small_gicp.KdTree(self.points, num_threads=1)
+        # built on first use: engines that never ask for flatness (GICP) pay nothing
+        self._tree: small_gicp.KdTree | None = None
 
     def __call__(self, idx: NDArray[np.int64]) -> FloatArray:
         """Flatness of the map points ``idx``."""
         todo = np.unique(idx[np.isnan(self._values[idx])])
         if len(todo):
+            if self._tree is None:
+                self._tree = small_gicp.KdTree(self.points, num_threads=1)
             self._values[todo] = neighbourhood_flatness(self.points, self._tree, todo, self.k, 1)
         out: FloatArray = self._values[idx]
         return out
