@@ -321,9 +321,10 @@ class PlanePointGnEngine:
                 None if self.edge_residual == "plane" else edge,
             )
             if self.flatness_max is not None and plane.any():
-                flat = submap.flatness(idx[plane], self.flatness_neighbors) <= self.flatness_max
-                plane = plane.copy()
-                plane[np.flatnonzero(plane)[~flat]] = False
+                # keep the plane pairs whose map neighbourhood is flat (``plane`` is a fresh mask)
+                plane[plane] = (
+                    submap.flatness(idx[plane], self.flatness_neighbors) <= self.flatness_max
+                )
             H, b = _plane_point_system(
                 src,
                 world,
