@@ -124,6 +124,40 @@ def test_diagonal_of_the_normal_matrix_is_the_score_diagonal() -> None:
     assert np.all(np.diff(eig) >= 0)
 
 
+def test_compiled_score_from_nearest_equals_the_formula_on_the_same_pairs() -> None:
+    # the pipeline's one-pass kernel against constrainability_score on pairs formed by hand:
+    # beyond-distance points unmatched, edge points and invalid map normals point-to-point
+    from adaptive_slam.lidar.constrainability import score_from_nearest_unchecked
+
+    rng = np.random.default_rng(3)
+    n, m = 400, 900
+    pts = rng.normal(scale=15.0, size=(n, 3))
+    normals = rng.normal(size=(m, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    normal_ok = rng.random(m) > 0.2
+    normals[~normal_ok] = 0.0
+    nearest = rng.integers(0, m, n).astype(np.uint64)
+    sq = rng.uniform(0.0, 4.0, n)
+    is_edge = rng.random(n) < 0.3
+    R = Rotation.from_rotvec([0.3, -0.2, 1.1]).as_matrix()
+    c, diag, plane, point = score_from_nearest_unchecked(
+        pts, is_edge, R, sq, nearest, 2.25, normals, normal_ok
+    )
+    j = nearest.astype(np.int64)
+    ok = sq <= 2.25
+    want_plane = ok & normal_ok[j] & ~is_edge
+    np.testing.assert_array_equal(plane, want_plane)
+    np.testing.assert_array_equal(point, ok & ~want_plane)
+    args = (pts[want_plane], normals[j[want_plane]] @ R, pts[point])
+    np.testing.assert_allclose(diag, constrainability_diagonal(*args), rtol=1e-12)
+    np.testing.assert_allclose(c, constrainability_score(*args), atol=1e-12)
+    # nothing matched: all zero, as constrainability_score of no pairs
+    c0, d0, p0, q0 = score_from_nearest_unchecked(
+        pts, is_edge, R, sq + 10.0, nearest, 2.25, normals, normal_ok
+    )
+    assert not (c0.any() or d0.any() or p0.any() or q0.any())
+
+
 def test_empty_and_zero_block_cases() -> None:
     np.testing.assert_array_equal(constrainability_score(EMPTY, EMPTY, EMPTY), np.zeros(6))
     np.testing.assert_array_equal(constrainability_score([], [], []), np.zeros(6))

@@ -218,6 +218,11 @@ def test_pipeline_score_equals_the_paper_formula(scenario: RaceScenario) -> None
     np.testing.assert_allclose(
         stats["constrainability"], constrainability_score(plane, normals, point), atol=1e-12
     )
+    # the compiled kernel ran with the argument layouts it was compiled for at construction
+    # (another layout would compile again on the clock of a scan)
+    from adaptive_slam.lidar.constrainability import _score_from_nearest_kernel
+
+    assert len(_score_from_nearest_kernel.signatures) == 1
 
 
 def boxes_on_ground(rng: np.random.Generator, ground_noise_m: float) -> np.ndarray:
@@ -333,3 +338,33 @@ def test_plane_point_engine_in_the_pipeline(scenario: RaceScenario) -> None:
         res.stats["constrainability"], constrainability_score(plane, normals, point), atol=1e-9
     )
     assert se3.translation_error(res.pose, gt[1]) < 0.1
+
+
+def test_degeneracy_ratio_keeps_the_guess_along_an_unconstrained_axis() -> None:
+    # a corridor along x (floor and two walls, no ends): nothing constrains x. Started 0.3 m
+    # off in x and 0.2 m in y, the remapped solve corrects y and leaves x at the guess; the
+    # same scene closed by an end wall is not degenerate, and the remapping leaves it alone
+    from adaptive_slam.lidar.registration import PlanePointGnEngine, Submap
+
+    rng = np.random.default_rng(4)
+    x = rng.uniform(-30, 30, 6000)
+    floor = np.c_[x, rng.uniform(-3, 3, 6000), np.zeros(6000)]
+    walls = np.c_[x[:4000], np.where(np.arange(4000) < 2000, -3.0, 3.0), rng.uniform(0.6, 3, 4000)]
+    corridor = np.vstack([floor, walls])
+    truth = se3.from_xyz_ypr([0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+    guess = se3.from_xyz_ypr([0.3, 0.2, 0.0], 0.0, 0.0, 0.0)
+    pick = rng.choice(len(corridor), 3000, replace=False)
+    source = corridor[pick] + rng.normal(0, 0.003, (3000, 3))
+    engine = PlanePointGnEngine(degeneracy_ratio=1e-3)
+    res = engine.align(source, Submap(corridor), guess, 1.0, 30)
+    assert abs(res.pose[1, 3] - truth[1, 3]) < 0.01  # y corrected
+    assert abs(res.pose[0, 3] - 0.3) < 1e-3  # x kept at the guess
+    end = np.c_[np.full(1500, 30.0), rng.uniform(-3, 3, 1500), rng.uniform(0, 3, 1500)]
+    room = np.vstack([corridor, end])
+    src2 = np.vstack([source, end[:500] + rng.normal(0, 0.003, (500, 3))])
+    res2 = engine.align(src2, Submap(room), guess, 1.0, 30)
+    assert se3.translation_error(res2.pose, truth) < 0.01
+    from adaptive_slam.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="degeneracy_ratio"):
+        PlanePointGnEngine(degeneracy_ratio=1.5)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple, Protocol
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
@@ -95,6 +96,104 @@ def diagonal_unchecked(p_pl: FloatArray, n_pl: FloatArray, p_pp: FloatArray) -> 
     out[:3] += sq_pp.sum() - sq_pp
     out[3:] = nn.sum(axis=0) + float(len(p_pp))
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _score_from_nearest_kernel(  # pragma: no cover - compiled; tested through the wrapper
+    points, is_edge, R, sq_dist, nearest, max_sq_dist, normals, normal_ok
+):
+    n = points.shape[0]
+    plane = np.zeros(n, np.bool_)
+    point = np.zeros(n, np.bool_)
+    diag = np.zeros(6)
+    for i in range(n):
+        if sq_dist[i] > max_sq_dist:
+            continue
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        j = nearest[i]
+        if normal_ok[j] and not is_edge[i]:
+            # the map normal in the sensor frame, Rᵀ n, and p × n: C^p2pl
+            mx, my, mz = normals[j, 0], normals[j, 1], normals[j, 2]
+            nx = R[0, 0] * mx + R[1, 0] * my + R[2, 0] * mz
+            ny = R[0, 1] * mx + R[1, 1] * my + R[2, 1] * mz
+            nz = R[0, 2] * mx + R[1, 2] * my + R[2, 2] * mz
+            cx, cy, cz = py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx
+            diag[0] += cx * cx
+            diag[1] += cy * cy
+            diag[2] += cz * cz
+            diag[3] += nx * nx
+            diag[4] += ny * ny
+            diag[5] += nz * nz
+            plane[i] = True
+        else:
+            # C^p2p: (11ᵀ − I)(p ⊙ p) and 1
+            xx, yy, zz = px * px, py * py, pz * pz
+            diag[0] += yy + zz
+            diag[1] += xx + zz
+            diag[2] += xx + yy
+            diag[3] += 1.0
+            diag[4] += 1.0
+            diag[5] += 1.0
+            point[i] = True
+    c = np.zeros(6)
+    for lo in (0, 3):
+        top = max(diag[lo], diag[lo + 1], diag[lo + 2])
+        if top > 0.0:
+            for k in range(lo, lo + 3):
+                c[k] = diag[k] / top
+    return c, diag, plane, point
+
+
+def score_from_nearest_unchecked(
+    points: FloatArray,
+    is_edge: BoolArray,
+    R: FloatArray,
+    sq_dist: FloatArray,
+    nearest: NDArray[Any],
+    max_sq_dist: float,
+    normals: FloatArray,
+    normal_ok: BoolArray,
+) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray]:
+    """The score of a scan from its nearest-neighbour query, in one compiled pass — the
+    per-scan hot path (about 20 numpy calls on a few hundred pairs cost more than the
+    registration they measure; numba, as no library forms these sums). ``points`` (N, 3) sensor
+    frame, queried at the pose with rotation ``R`` (3, 3; sensor → map); ``sq_dist``/``nearest``
+    (N,) the squared distance to and index of each point's nearest map point; a pair exists
+    within ``max_sq_dist``; it is point-to-plane when the map point's ``normals`` row (map frame)
+    is valid (``normal_ok``) and the scan point is not an edge (``is_edge``), else
+    point-to-point — the paper's split. Returns ``(c, C^tot, plane, point)``: the score,
+    the diagonal, and the two masks (for the full normal matrix, if wanted). Equal to
+    :func:`constrainability_score` of the same pairs up to rounding (tested)."""
+    # contiguous arguments: numba compiles one specialisation per memory layout
+    c = np.ascontiguousarray
+    out: tuple[FloatArray, FloatArray, BoolArray, BoolArray] = _score_from_nearest_kernel(
+        c(points),
+        c(is_edge),
+        c(R),
+        c(sq_dist),
+        c(nearest),
+        float(max_sq_dist),
+        c(normals),
+        c(normal_ok),
+    )
+    return out
+
+
+def compile_score_kernel() -> None:
+    """Compile (or load from numba's on-disk cache) the kernel of
+    :func:`score_from_nearest_unchecked` now, so the first scan's score time is not the
+    compilation's (about 1 s the first time, 0.1 s from the cache)."""
+    z3, z1 = np.zeros((1, 3)), np.zeros(1)
+    score_from_nearest_unchecked(
+        z3,
+        np.zeros(1, np.bool_),
+        np.eye(3),
+        z1,
+        np.zeros(1, np.uint64),
+        1.0,
+        z3,
+        np.zeros(1, np.bool_),
+    )
 
 
 def score_from_diagonal_unchecked(diagonal: FloatArray) -> FloatArray:

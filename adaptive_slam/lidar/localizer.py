@@ -43,9 +43,10 @@ from scipy.spatial.transform import Rotation
 from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.constrainability import (
-    diagonal_unchecked,
+    compile_score_kernel,
     normal_matrix_unchecked,
     score_from_diagonal_unchecked,
+    score_from_nearest_unchecked,
 )
 from adaptive_slam.lidar.features import extract_features
 from adaptive_slam.lidar.prior_map import PriorMap
@@ -159,6 +160,7 @@ class AdaptiveLocalizer:
         self.clamp_log: list[str] = list(notes)
         self.map = prior_map
         self.engine: RegistrationEngine = make_engine(self.config.engine, self.config.num_threads)
+        compile_score_kernel()  # not on the first scan's clock
         self.pose = np.asarray(initial_pose, dtype=np.float64).copy()
         # last inter-scan motion (4×4, in the previous sensor frame); zero motion unless given
         self.delta = np.eye(4) if initial_velocity is None else np.asarray(initial_velocity)
@@ -221,6 +223,15 @@ class AdaptiveLocalizer:
             int(p["max_iterations"]),
             edge_mask=is_edge,
         )
+        pose = _orthonormalized(res.pose)
+        if not _is_rigid(pose):
+            # a singular system (too few or degenerate pairs) can return a non-rigid matrix:
+            # keep the prediction and report the scan as unhealthy
+            pose, res.converged = prediction, False
+        # ρ and n_match at the final pose first: the score's query of the same scan against the
+        # same KD-tree then runs on warm caches, so what it adds is its own work (measured: a
+        # third less score time than in the other order, BENCHMARKS.md section 6)
+        rho, n_match = self._residual(source, pose, submap)
         # H = Σ JᵀJ of the correspondences at the initial guess: its diagonal is exactly the
         # paper's C^p2pl + C^p2p (so c follows from it) and its eigenvalues are the baseline
         # context. The p2pl_p2p engine (eq. 1 itself) formed it in its first iteration; for the
@@ -228,23 +239,29 @@ class AdaptiveLocalizer:
         t_score = time.perf_counter()
         if res.initial is not None:
             hess = res.initial.hessian
-            diagonal = np.diag(hess)
+            c = score_from_diagonal_unchecked(np.diag(hess))
+            score_ms = 1e3 * (time.perf_counter() - t_score)
         else:
-            plane_pts, plane_nrm, point_pts = self._score_correspondences(
-                source, is_edge, prediction, submap
+            pts, edge = self._score_points(source, is_edge)
+            R = prediction[:3, :3]
+            world = pts @ R.T
+            world += prediction[:3, 3]
+            nearest_2d, sq = submap.tree.batch_knn_search(world, 1, num_threads=submap.num_threads)
+            nearest = nearest_2d[:, 0]
+            c, _, plane, point = score_from_nearest_unchecked(
+                pts,
+                edge,
+                R,
+                sq[:, 0],
+                nearest,
+                self._params["max_correspondence_distance_m"] ** 2,
+                submap.normals,
+                submap.normal_ok,
             )
-            diagonal = diagonal_unchecked(plane_pts, plane_nrm, point_pts)
-        c = score_from_diagonal_unchecked(diagonal)
-        score_ms = 1e3 * (time.perf_counter() - t_score)
-        if res.initial is None:
-            hess = normal_matrix_unchecked(plane_pts, plane_nrm, point_pts)
+            score_ms = 1e3 * (time.perf_counter() - t_score)
+            normals = submap.normals[nearest[plane]] @ R
+            hess = normal_matrix_unchecked(pts[plane], normals, pts[point])
         eig = np.linalg.eigvalsh(hess)  # the baseline context, not part of the score's cost
-        pose = _orthonormalized(res.pose)
-        if not _is_rigid(pose):
-            # a singular system (too few or degenerate pairs) can return a non-rigid matrix:
-            # keep the prediction and report the scan as unhealthy
-            pose, res.converged = prediction, False
-        rho, n_match = self._residual(source, pose, submap)
         iterations = res.iterations if res.iterations >= 0 else int(p["max_iterations"])
         healthy, reason = self._health(n_match, res.converged, rho)
         if self.counters["n_scans"] > 1:  # the first scan keeps the given initial velocity
@@ -334,26 +351,34 @@ class AdaptiveLocalizer:
         self.counters["n_map_updates"] += 1
         return len(pts)
 
+    def _score_points(
+        self, source: FloatArray, is_edge: NDArray[np.bool_]
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """The scan points the score's correspondences come from: all of them, or an even,
+        deterministic subsample of ``score_max_points`` (c is a ratio of sums over pairs, so
+        the subsample estimates it without bias and bounds the cost of the extra query)."""
+        n_max = self.config.score_max_points
+        if n_max and len(source) > n_max:
+            keep = np.linspace(0, len(source) - 1, n_max).astype(np.int64)
+            return source[keep], is_edge[keep]
+        return source, is_edge
+
     def _score_correspondences(
         self, source: FloatArray, is_edge: NDArray[np.bool_], guess: FloatArray, submap: Submap
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Correspondences of the downsampled scan at the initial guess (before optimisation, as
-        the paper computes the score): planar points with a valid map normal → point-to-plane,
-        edge points → point-to-point; points and normals in the sensor frame."""
-        n_max = self.config.score_max_points
-        if n_max and len(source) > n_max:
-            # c is a ratio of sums over pairs: an even, deterministic subsample estimates it
-            # without bias and bounds the cost of the extra nearest-neighbour query
-            keep = np.linspace(0, len(source) - 1, n_max).astype(np.int64)
-            source, is_edge = source[keep], is_edge[keep]
+        """The score's correspondences of the downsampled scan at the initial guess (before
+        optimisation, as the paper computes the score), formed with numpy as the arrays
+        ``constrainability_score`` takes: planar points with a valid map normal and their normals
+        (point-to-plane), matched edge points (point-to-point), sensor frame. The pipeline forms
+        the same pairs in one compiled pass (``score_from_nearest_unchecked``); this is the
+        reference it is tested against."""
+        source, is_edge = self._score_points(source, is_edge)
         R = guess[:3, :3]
-        world = source @ R.T
-        world += guess[:3, 3]
+        world = source @ R.T + guess[:3, 3]
         idx, _, plane, point = submap.pairs(
             world, self._params["max_correspondence_distance_m"], is_edge
         )
-        plane_nrm_sensor = submap.normals[idx[plane]] @ R  # Rᵀ n, row-wise
-        return source[plane], plane_nrm_sensor, source[point]
+        return source[plane], submap.normals[idx[plane]] @ R, source[point]
 
     def _residual(self, source: FloatArray, pose: FloatArray, submap: Submap) -> tuple[float, int]:
         """ρ: mean absolute point-to-plane residual over the pairs within the search radius at

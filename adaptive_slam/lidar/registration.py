@@ -253,7 +253,14 @@ class PlanePointGnEngine:
       (GICP's 1e-3 ratio between normal and in-plane weights for a planar pair): a weak
       point-to-point pull that keeps the barely observed along-track direction near the
       prediction instead of following the ground-slope noise;
-    - ``point_weight``: weight of the point-to-point pairs."""
+    - ``point_weight``: weight of the point-to-point pairs;
+    - ``degeneracy_ratio``: solution remapping (Zhang, Kaess & Singh, ICRA 2016, as LOAM and
+      LIO-SAM do): at the first iteration, the translation directions whose eigenvalue of the
+      translational information (the Schur complement of H with the rotation marginalised out) is
+      below this fraction of the largest are declared degenerate, and every step is solved in the
+      subspace without them, so the estimate keeps the prediction there instead of following
+      noise (the along-track direction on the walled straight above carries 10⁻⁵–10⁻⁴ of the
+      vertical information)."""
 
     name = "p2pl_p2p"
 
@@ -268,6 +275,7 @@ class PlanePointGnEngine:
         flatness_neighbors: int = 10,
         plane_regularization: float = 0.0,
         point_weight: float = 1.0,
+        degeneracy_ratio: float | None = None,
     ) -> None:
         if edge_residual not in ("point", "plane"):
             raise ConfigError(f"edge_residual={edge_residual!r}: use 'point' or 'plane'")
@@ -275,6 +283,8 @@ class PlanePointGnEngine:
             raise ConfigError(f"plane_regularization={plane_regularization!r}: use one in [0, 1]")
         if point_weight < 0.0:
             raise ConfigError(f"point_weight={point_weight!r}: use one ≥ 0")
+        if degeneracy_ratio is not None and not 0.0 < degeneracy_ratio < 1.0:
+            raise ConfigError(f"degeneracy_ratio={degeneracy_ratio!r}: use one in (0, 1) or None")
         self.num_threads = num_threads
         self.damping = damping
         self.rotation_eps = rotation_eps
@@ -284,6 +294,7 @@ class PlanePointGnEngine:
         self.flatness_neighbors = int(flatness_neighbors)
         self.plane_regularization = float(plane_regularization)
         self.point_weight = float(point_weight)
+        self.degeneracy_ratio = degeneracy_ratio
         # only eq. 1 itself forms the paper's split (planar → point-to-plane, edge →
         # point-to-point, all pairs, unit weights), whose H at the guess the score can reuse
         self.forms_score_hessian = (
@@ -312,6 +323,7 @@ class PlanePointGnEngine:
         converged, iterations = False, 0
         xi_prev: FloatArray | None = None
         reversals = False
+        basis: FloatArray | None = None  # the non-degenerate subspace (degeneracy_ratio)
         for it in range(max(int(max_iterations), 1)):
             R, t = pose[:3, :3], pose[:3, 3]
             world = src @ R.T + t
@@ -341,9 +353,14 @@ class PlanePointGnEngine:
             iterations = it + 1
             if not (plane.any() or point.any()):
                 break
+            if it == 0 and self.degeneracy_ratio is not None:
+                basis = _well_constrained_basis(H, self.degeneracy_ratio)
             damped = H + self.damping * np.diag(np.diag(H)) + 1e-9 * np.eye(6)
             try:
-                xi = -np.linalg.solve(damped, b)
+                if basis is None:
+                    xi = -np.linalg.solve(damped, b)
+                else:
+                    xi = -basis @ np.linalg.solve(basis.T @ damped @ basis, basis.T @ b)
             except np.linalg.LinAlgError:
                 break
             reversed_ = xi_prev is not None and bool(
@@ -368,6 +385,25 @@ class PlanePointGnEngine:
             xi_prev = np.asarray(xi, dtype=np.float64)
         elapsed = 1e3 * (time.perf_counter() - start)
         return AlignResult(pose, iterations, converged, elapsed, initial)
+
+
+def _well_constrained_basis(H: FloatArray, ratio: float) -> FloatArray | None:
+    """An orthonormal basis (6, 3 + k) of the update directions to keep: all three rotations and
+    the k translation directions whose eigenvalue of the translational Schur complement of ``H``
+    is at least ``ratio`` times the largest; ``None`` when none is degenerate."""
+    h_rr, h_rt, h_tt = H[:3, :3], H[:3, 3:], H[3:, 3:]
+    try:
+        schur = h_tt - h_rt.T @ np.linalg.solve(h_rr + 1e-9 * np.eye(3), h_rt)
+    except np.linalg.LinAlgError:
+        return None
+    evals, evecs = np.linalg.eigh(0.5 * (schur + schur.T))
+    strong = evals >= ratio * max(float(evals[-1]), 0.0)
+    if strong.all() or not strong.any():
+        return None
+    basis = np.zeros((6, 3 + int(strong.sum())))
+    basis[:3, :3] = np.eye(3)
+    basis[3:, 3:] = evecs[:, strong]
+    return basis
 
 
 def _plane_point_system(
