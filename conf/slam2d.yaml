@@ -56,6 +56,10 @@ slam:
     degenerate_ratio: 0.05
     turn_threshold_rad: 0.25
     speed_window: 20
+    slide_check_m: null      # ICP moved farther than this from its guess: compare all hypotheses
+    slide_theta_rad: null
+    prior_weight_per_m: null
+    prior_m_per_rad: 1.0
   map_filter:
     d_min_m: 0.1
     outlier_radius_m: 0.25

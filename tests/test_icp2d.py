@@ -525,3 +525,43 @@ def test_likelihood_grid_band_equals_the_transform_over_the_whole_grid(sigma: fl
     assert fine.max() == 1.0 and (fine == 0).any()  # the padding really is zero somewhere
     np.testing.assert_array_equal(grid.fine, fine)
     np.testing.assert_array_equal(grid.coarse, coarse)
+
+
+def test_correlative_search_equals_brute_force_over_the_window() -> None:
+    # the branch-and-bound (a sorted head of the coarse bounds, then the rest above the best)
+    # finds the best fine score of every window pose, here in a repetitive scene (a comb of
+    # posts) where many coarse candidates are near-equal and the head is used up
+    from adaptive_slam.icp2d import correlative as cm
+
+    posts = np.array([[x, y] for x in np.arange(0.0, 6.0, 0.5) for y in (-1.0, 1.0)])
+    ring = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    target = np.vstack([p + 0.1 * np.c_[np.cos(ring), np.sin(ring)] for p in posts])
+    rng = np.random.default_rng(5)
+    source = se2.transform_points(se2.pose(-0.3, 0.05, 0.02), target[rng.permutation(len(target))])
+    opts = CorrelativeOptions(
+        window_xy_m=0.8, window_theta_rad=0.1, prior_sigma_xy_m=None, prior_sigma_theta_rad=None
+    )
+    calls = []
+    head = cm._descending_head
+    try:
+        cm._descending_head = lambda v, k: calls.append(1) or head(v, 2)  # a tiny head
+        result = correlative_match(source, target, np.zeros(3), opts)
+    finally:
+        cm._descending_head = head
+    # the two head candidates did not settle it: the search went on past the head
+    assert calls and result.n_evaluated > 2 * opts.coarse_factor**2
+    src = source[np.linspace(0, len(source) - 1, opts.max_points).astype(int)]
+    reach = float(np.linalg.norm(src, axis=1).max())
+    grid = LikelihoodGrid(
+        target, opts, margin_m=opts.window_xy_m, extra_extent=np.array([[-reach] * 2, [reach] * 2])
+    )
+    n_rot = int(np.floor(opts.window_theta_rad / opts.angular_step_rad))
+    n_lin = int(np.ceil(opts.window_xy_m / opts.resolution_m))
+    steps = np.arange(-n_lin, n_lin + 1) * opts.resolution_m
+    best = max(
+        grid.score(se2.transform_points(se2.pose(dx, dy, k * opts.angular_step_rad), src))
+        for k in range(-n_rot, n_rot + 1)
+        for dx in steps
+        for dy in steps
+    )
+    assert result.score == pytest.approx(best, abs=1e-6)

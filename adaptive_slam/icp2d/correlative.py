@@ -153,6 +153,18 @@ def _prior(delta: NDArray[np.floating], sigma: float | None) -> FloatArray:
     return np.asarray(np.exp(-0.5 * (delta / sigma) ** 2))
 
 
+def _descending_head(values: FloatArray, k: int) -> NDArray[np.intp]:
+    """Indices of the ``k`` largest ``values`` in descending order (ties by index): the
+    branch-and-bound below rarely goes past its first few batches, and a full sort of the
+    (rotations × offsets) bounds cost more than the search itself."""
+    if k >= len(values):
+        return np.argsort(-values, kind="stable")
+    head = np.argpartition(-values, k - 1)[:k]
+    # stable order of the head: by value descending, ties by index, as the full sort
+    head.sort()
+    return head[np.argsort(-values[head], kind="stable")]
+
+
 def correlative_match(
     source: ArrayLike,
     target: ArrayLike | LikelihoodGrid,
@@ -215,7 +227,7 @@ def correlative_match(
         * _prior(np.hypot(nearest[:, 0], nearest[:, 1]), opts.prior_sigma_xy_m)[None, :]
     )
     flat_scores = coarse_scores.ravel()
-    order = np.argsort(flat_scores)[::-1]
+    order = _descending_head(flat_scores, 4 * _BATCH)
     block = np.stack(np.meshgrid(np.arange(f), np.arange(f), indexing="ij"), -1).reshape(-1, 2)
     block_flat = block[:, 0] * grid.shape[1] + block[:, 1]
     best_score, best = -1.0, (0, 0, 0)
@@ -223,8 +235,21 @@ def correlative_match(
     floor = -1.0 if min_score is None else float(min_score)
     # refine coarse candidates in batches of descending bound, until the next bound cannot beat
     # the best fine score (or the caller's minimum score)
-    for first in range(0, len(order), _BATCH):
+    first, head_only = 0, len(order) < len(flat_scores)
+    while True:
+        if first >= len(order):
+            if not head_only:
+                break
+            # the sorted head is used up and the search goes on: the candidates left are those
+            # not yet refined whose bound can still beat the best, in descending order
+            rest = np.flatnonzero(flat_scores > max(best_score, floor))
+            rest = rest[~np.isin(rest, order)]
+            order = rest[np.argsort(-flat_scores[rest], kind="stable")]
+            first, head_only = 0, False
+            if len(order) == 0:
+                break
         batch = order[first : first + _BATCH]
+        first += _BATCH
         batch = batch[flat_scores[batch] > max(best_score, floor)]
         if len(batch) == 0:
             break

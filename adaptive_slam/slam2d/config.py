@@ -74,6 +74,10 @@ class TrackingConfig:
     degenerate_ratio: float = 0.05
     turn_threshold_rad: float = 0.25
     speed_window: int = 20
+    slide_check_m: float | None = None
+    slide_theta_rad: float | None = None
+    prior_weight_per_m: float | None = None
+    prior_m_per_rad: float = 1.0
 
     @property
     def good_match_ratio(self) -> float:

@@ -144,6 +144,7 @@ class Slam2D:
             "n_fallbacks": 0,
             "n_fallbacks_used": 0,
             "n_poor_matches": 0,
+            "n_slides": 0,
             "n_degenerate": 0,
             "n_loop_attempts": 0,
             "n_loop_closures": 0,
@@ -350,35 +351,83 @@ class Slam2D:
             # runs and turns on the spot, which defeats a single constant-velocity guess; the
             # first hypothesis whose match is good wins, so a straight corridor (where every
             # along-axis shift fits) keeps the predicted motion rather than stopping.
+            slid = False
             for guess in self._hypotheses(prediction, frame):
                 m = self._refine(points, target, guess, frame, fallback=False)
-                if best is None or m.inlier_ratio > best.inlier_ratio:
+                if best is None or self._rank(m, prediction) > self._rank(best, prediction):
                     best = m
-                if best.inlier_ratio >= t.good_match_ratio and best.icp.success:
-                    return best
+                if best.inlier_ratio >= t.good_match_ratio and best.icp.success and not slid:
+                    if t.slide_check_m is None:
+                        return best
+                    move = se2.between(guess, best.icp.transform)
+                    if best is m and np.hypot(move[0], move[1]) <= t.slide_check_m:
+                        return best
+                    # ICP travelled far from its guess: the guess was wrong, or ICP slid along
+                    # a self-similar structure into the wrong minimum; compare with the other
+                    # hypotheses and the correlative search before accepting it
+                    slid = True
+            if slid and best is not None:
+                self.counters["n_slides"] += 1
+                # the slide is in translation; the rotation ICP found is kept up to ±slide_theta
+                heading = None
+                if t.slide_theta_rad is not None:
+                    heading = (float(best.pose[2]), t.slide_theta_rad)
+                alt = self._correlative(points, prediction, target, frame, heading)
+                return alt if self._rank(alt, prediction) > self._rank(best, prediction) else best
             self.counters["n_poor_matches"] += 1
         if t.fallback == "never" and best is not None:
             return best
+        alt = self._correlative(points, prediction, target, frame)
+        if best is None or (
+            self._rank(alt, prediction) > self._rank(best, prediction) + t.fallback_margin
+        ):
+            self.counters["n_fallbacks_used"] += 1
+            return alt
+        return best
+
+    def _rank(self, match: _Match, prediction: FloatArray) -> float:
+        """How a candidate match compares with the others: its inlier ratio, less
+        ``prior_weight_per_m`` per metre of distance from the prediction (rotation counted at
+        ``prior_m_per_rad``), so that between near-equal fits the one the motion agrees with
+        wins."""
+        t = self.config.tracking
+        if t.prior_weight_per_m is None:
+            return match.inlier_ratio
+        d = se2.between(prediction, match.pose)
+        dist = float(np.hypot(d[0], d[1])) + t.prior_m_per_rad * abs(float(d[2]))
+        return match.inlier_ratio - t.prior_weight_per_m * dist
+
+    def _correlative(
+        self,
+        points: FloatArray,
+        prediction: FloatArray,
+        target: TargetCloud,
+        frame: FloatArray,
+        heading: tuple[float, float] | None = None,
+    ) -> _Match:
+        """The correlative search around the prediction, refined by ICP; ``heading`` (world θ,
+        half-width): search only those rotations."""
+        t = self.config.tracking
         self.counters["n_fallbacks"] += 1
         # the window spans both "no motion" and the prediction: centred half-way, grown by half the
         # predicted motion (a log that keeps a scan per metre or per turn alternates the two)
         half = 0.5 * se2.between(self._last_pose, prediction)
         centre = se2.between(frame, se2.compose(self._last_pose, half))
+        theta_window = min(np.pi, t.correlative.window_theta_rad + abs(float(half[2])))
+        if heading is not None:
+            centre[2] = float(se2.wrap_angle(heading[0] - float(frame[2])))
+            theta_window = heading[1]
         opts = replace(
             t.correlative,
             window_xy_m=t.correlative.window_xy_m + float(np.hypot(half[0], half[1])),
-            window_theta_rad=min(np.pi, t.correlative.window_theta_rad + abs(float(half[2]))),
+            window_theta_rad=theta_window,
         )
         src = _crop(points, np.zeros(3), opts.max_range_m)
         if len(src) < 3:
             src = points
         grid = self._grid_for(target, centre, src, opts)
         coarse = correlative_match(src, grid, centre, opts)
-        alt = self._refine(points, target, coarse.transform, frame, fallback=True)
-        if best is None or alt.inlier_ratio > best.inlier_ratio + t.fallback_margin:
-            self.counters["n_fallbacks_used"] += 1
-            return alt
-        return best
+        return self._refine(points, target, coarse.transform, frame, fallback=True)
 
     def _resolve_degeneracy(self, points: FloatArray, match: _Match) -> _Match:
         """Motion prior along a direction the scan cannot observe (``drive_or_turn``).
