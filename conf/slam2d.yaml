@@ -56,10 +56,9 @@ slam:
     degenerate_ratio: 0.05
     turn_threshold_rad: 0.25
     speed_window: 20
-    slide_check_m: null      # ICP moved farther than this from its guess: compare all hypotheses
-    slide_theta_rad: null
-    prior_weight_per_m: null
-    prior_m_per_rad: 1.0
+    slide_check_m: 0.3       # a good ICP result this far from its guess is checked against the rest
+    prior_weight_per_m: 0.05 # candidates rank by inlier ratio less this per metre from the prediction
+    prior_m_per_rad: 1.0     # ... counting a radian of rotation as this many metres
   map_filter:
     d_min_m: 0.1
     outlier_radius_m: 0.25

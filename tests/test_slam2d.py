@@ -394,6 +394,55 @@ def test_large_motion_correlative_fallback_needed_every_eighth_scan(hallway: Sim
     assert ate_never > 10 * ate_auto
 
 
+def _fake_match(pose: list[float], ratio: float, transform: list[float] | None = None) -> object:
+    from types import SimpleNamespace
+
+    from adaptive_slam.slam2d.pipeline import _Match
+
+    icp = SimpleNamespace(success=True, transform=np.array(transform or pose, dtype=float))
+    return _Match(np.array(pose, dtype=float), icp, ratio, False)  # type: ignore[arg-type]
+
+
+def test_candidates_rank_by_inlier_ratio_less_the_distance_from_the_prediction() -> None:
+    prediction = np.array([1.0, 0.0, 0.0])
+    near = _fake_match([1.1, 0.0, 0.0], 0.85)  # 0.1 m from the prediction
+    far = _fake_match([-0.8, 0.0, 0.1], 0.87)  # 1.8 m and 0.1 rad away, two points more
+    ranked = Slam2D(Slam2DConfig())
+    assert ranked._rank(near, prediction) == pytest.approx(0.85 - 0.05 * 0.1)  # type: ignore[arg-type]
+    assert ranked._rank(near, prediction) > ranked._rank(far, prediction)  # type: ignore[arg-type]
+    plain = Slam2D(with_tracking(Slam2DConfig(), prior_weight_per_m=None))
+    assert plain._rank(far, prediction) > plain._rank(near, prediction)  # type: ignore[arg-type]
+
+
+def test_a_good_match_that_slid_far_from_its_guess_is_ranked_against_the_others(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # the first hypothesis' ICP ends 1 m from its guess with a good inlier ratio: instead of
+    # taking it, the other hypotheses and the correlative search are ranked against it; without
+    # the check the slid match is taken at once
+    guesses = [np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0])]
+    results = {
+        0: _fake_match([0.0, 0.0, 0.0], 0.93),  # slid back by 1 m
+        1: _fake_match([1.02, 0.0, 0.0], 0.95),  # from the second guess: near the prediction
+    }
+    corr = _fake_match([-1.5, 0.0, 0.0], 0.96)
+
+    def run(config: Slam2DConfig) -> tuple[object, Slam2D]:
+        slam = Slam2D(config)
+        slam._last_pose = np.zeros(3)
+        calls = iter(range(10))
+        monkeypatch.setattr(slam, "_target_and_frame", lambda: (None, np.zeros(3)))
+        monkeypatch.setattr(slam, "_hypotheses", lambda prediction, frame: guesses)
+        monkeypatch.setattr(slam, "_refine", lambda *a, **k: results[next(calls)])
+        monkeypatch.setattr(slam, "_correlative", lambda *a, **k: corr)
+        return slam._match(np.zeros((5, 2)), np.array([1.0, 0.0, 0.0])), slam
+
+    chosen, slam = run(Slam2DConfig())
+    assert chosen is results[1] and slam.counters["n_slides"] == 1
+    unchecked, slam = run(with_tracking(Slam2DConfig(), slide_check_m=None))
+    assert unchecked is results[0] and slam.counters["n_slides"] == 0
+
+
 # --------------------------------------------------------------------------------------------------
 # Pipeline protocol, parameters and skipped scans
 # --------------------------------------------------------------------------------------------------

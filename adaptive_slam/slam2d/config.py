@@ -36,6 +36,15 @@ class TrackingConfig:
     with ``motion_prior="drive_or_turn"`` its unobservable direction comes from the robot's recent
     speed along its heading when it turned less than ``turn_threshold_rad``, and zero otherwise
     (speed: median over the last ``speed_window`` well-constrained straight steps).
+
+    Candidates (the hypotheses' ICP results and the correlative one) are ranked by inlier ratio
+    less ``prior_weight_per_m`` per metre of distance from the prediction (a radian counting as
+    ``prior_m_per_rad`` metres; ``None``: the ratio alone), so that between near-equal fits — a
+    corridor that looks the same a metre on, a scan that overlaps the map little — the one the
+    motion agrees with wins. A good match whose ICP ended more than ``slide_check_m`` from its
+    guess (``None``: no check) is not taken at once: ICP may have slid along a self-similar
+    structure into the wrong minimum, so the other hypotheses and the correlative search are
+    ranked against it.
     """
 
     variant: str = "gn_p2pl"
@@ -74,9 +83,8 @@ class TrackingConfig:
     degenerate_ratio: float = 0.05
     turn_threshold_rad: float = 0.25
     speed_window: int = 20
-    slide_check_m: float | None = None
-    slide_theta_rad: float | None = None
-    prior_weight_per_m: float | None = None
+    slide_check_m: float | None = 0.3
+    prior_weight_per_m: float | None = 0.05
     prior_m_per_rad: float = 1.0
 
     @property

@@ -161,5 +161,9 @@ def voxel_downsample(points: FloatArray, voxel_m: float) -> FloatArray:
     if len(points) == 0 or voxel_m <= 0:
         return points
     keys = np.floor(points / voxel_m).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    keys -= keys.min(axis=0)
+    # one int64 key per cell: np.unique on rows (axis=0) sorts a structured view, several times
+    # slower; the first occurrence of each key is the same either way (a stable sort)
+    flat = keys[:, 0] * (int(keys[:, 1].max()) + 1) + keys[:, 1]
+    _, first = np.unique(flat, return_index=True)
     return points[np.sort(first)]

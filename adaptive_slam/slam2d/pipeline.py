@@ -368,11 +368,9 @@ class Slam2D:
                     slid = True
             if slid and best is not None:
                 self.counters["n_slides"] += 1
-                # the slide is in translation; the rotation ICP found is kept up to ±slide_theta
-                heading = None
-                if t.slide_theta_rad is not None:
-                    heading = (float(best.pose[2]), t.slide_theta_rad)
-                alt = self._correlative(points, prediction, target, frame, heading)
+                if t.fallback == "never":
+                    return best
+                alt = self._correlative(points, prediction, target, frame)
                 return alt if self._rank(alt, prediction) > self._rank(best, prediction) else best
             self.counters["n_poor_matches"] += 1
         if t.fallback == "never" and best is not None:
@@ -398,29 +396,19 @@ class Slam2D:
         return match.inlier_ratio - t.prior_weight_per_m * dist
 
     def _correlative(
-        self,
-        points: FloatArray,
-        prediction: FloatArray,
-        target: TargetCloud,
-        frame: FloatArray,
-        heading: tuple[float, float] | None = None,
+        self, points: FloatArray, prediction: FloatArray, target: TargetCloud, frame: FloatArray
     ) -> _Match:
-        """The correlative search around the prediction, refined by ICP; ``heading`` (world θ,
-        half-width): search only those rotations."""
+        """The correlative search around the prediction, refined by ICP."""
         t = self.config.tracking
         self.counters["n_fallbacks"] += 1
         # the window spans both "no motion" and the prediction: centred half-way, grown by half the
         # predicted motion (a log that keeps a scan per metre or per turn alternates the two)
         half = 0.5 * se2.between(self._last_pose, prediction)
         centre = se2.between(frame, se2.compose(self._last_pose, half))
-        theta_window = min(np.pi, t.correlative.window_theta_rad + abs(float(half[2])))
-        if heading is not None:
-            centre[2] = float(se2.wrap_angle(heading[0] - float(frame[2])))
-            theta_window = heading[1]
         opts = replace(
             t.correlative,
             window_xy_m=t.correlative.window_xy_m + float(np.hypot(half[0], half[1])),
-            window_theta_rad=theta_window,
+            window_theta_rad=min(np.pi, t.correlative.window_theta_rad + abs(float(half[2]))),
         )
         src = _crop(points, np.zeros(3), opts.max_range_m)
         if len(src) < 3:
