@@ -56,6 +56,7 @@ slam:
     degenerate_ratio: 0.05
     turn_threshold_rad: 0.25
     speed_window: 20
+    slide_check: null        # null: on in scan2map, off in scan2scan
     slide_check_m: 0.3       # a good ICP result this far from its guess is checked against the rest
     prior_weight_per_m: 0.05 # candidates rank by inlier ratio less this per metre from the prediction
     prior_m_per_rad: 1.0     # ... counting a radian of rotation as this many metres

@@ -439,7 +439,10 @@ def test_a_good_match_that_slid_far_from_its_guess_is_ranked_against_the_others(
 
     chosen, slam = run(Slam2DConfig())
     assert chosen is results[1] and slam.counters["n_slides"] == 1
-    unchecked, slam = run(with_tracking(Slam2DConfig(), slide_check_m=None))
+    scan2scan = with_tracking(Slam2DConfig(), mode="scan2scan")
+    assert not scan2scan.tracking.slide_check_enabled
+    assert with_tracking(scan2scan, slide_check=True).tracking.slide_check_enabled
+    unchecked, slam = run(with_tracking(Slam2DConfig(), slide_check=False))
     assert unchecked is results[0] and slam.counters["n_slides"] == 0
 
 

@@ -41,10 +41,12 @@ class TrackingConfig:
     less ``prior_weight_per_m`` per metre of distance from the prediction (a radian counting as
     ``prior_m_per_rad`` metres; ``None``: the ratio alone), so that between near-equal fits — a
     corridor that looks the same a metre on, a scan that overlaps the map little — the one the
-    motion agrees with wins. A good match whose ICP ended more than ``slide_check_m`` from its
-    guess (``None``: no check) is not taken at once: ICP may have slid along a self-similar
-    structure into the wrong minimum, so the other hypotheses and the correlative search are
-    ranked against it.
+    motion agrees with wins. With ``slide_check`` (``None``: on in scan-to-map, off in
+    scan-to-scan, where matching one previous scan slides often and the extra searches would
+    halve the paper's mode's throughput), a good match whose ICP ended more than
+    ``slide_check_m`` from its guess is not taken at once: ICP may have slid along a
+    self-similar structure into the wrong minimum, so the other hypotheses and the correlative
+    search are ranked against it.
     """
 
     variant: str = "gn_p2pl"
@@ -83,7 +85,8 @@ class TrackingConfig:
     degenerate_ratio: float = 0.05
     turn_threshold_rad: float = 0.25
     speed_window: int = 20
-    slide_check_m: float | None = 0.3
+    slide_check: bool | None = None
+    slide_check_m: float = 0.3
     prior_weight_per_m: float | None = 0.05
     prior_m_per_rad: float = 1.0
 
@@ -93,6 +96,11 @@ class TrackingConfig:
         if self.min_inlier_ratio is not None:
             return self.min_inlier_ratio
         return 0.9 if self.mode == "scan2map" else 0.6
+
+    @property
+    def slide_check_enabled(self) -> bool:
+        """Whether the slide check runs in this mode (see ``slide_check``)."""
+        return self.mode == "scan2map" if self.slide_check is None else self.slide_check
 
 
 @dataclass(frozen=True)

@@ -357,7 +357,7 @@ class Slam2D:
                 if best is None or self._rank(m, prediction) > self._rank(best, prediction):
                     best = m
                 if best.inlier_ratio >= t.good_match_ratio and best.icp.success and not slid:
-                    if t.slide_check_m is None:
+                    if not t.slide_check_enabled:
                         return best
                     move = se2.between(guess, best.icp.transform)
                     if best is m and np.hypot(move[0], move[1]) <= t.slide_check_m:
