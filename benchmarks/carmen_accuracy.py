@@ -3,7 +3,8 @@
 Runs ``adaptive-slam slam2d`` in-process on each ``carmen/*.gz`` of the data root in the given
 modes,
 using only the scans (the logged corrected poses serve as the reference, never as input), and prints
-one Markdown table. Usage::
+one Markdown table ("bad steps": consecutive scans whose relative pose is off by more than 0.3 m
+or 3°, the tracker's wrong decisions). Usage::
 
     python benchmarks/carmen_accuracy.py --out outputs/bench_carmen [--modes scan2scan,scan2map_lc]
 """
@@ -70,9 +71,9 @@ def main() -> int:
             rows.append({**m, "log": name, "mode": mode})
     print(
         "| log | mode | scans | scans/s | ATE RMSE (m) | RPE trans (m) | RPE rot (°) | "
-        "rel. trans mean ± std (m) | rel. rot mean (°) | loops | fallbacks |"
+        "rel. trans mean ± std (m) | rel. rot mean (°) | bad steps | loops | fallbacks |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if r.get("error"):
             print(f"| {r['log']} | {r['mode']} | failed |")
@@ -81,7 +82,8 @@ def main() -> int:
             f"| {r['log']} | {r['mode']} | {r['n_scans']} | {r['scans_per_second']:.0f} | "
             f"{r['ate_rmse_m']:.3f} | {r['rpe_trans_rmse_m']:.3f} | {r['rpe_rot_rmse_deg']:.2f} | "
             f"{r['relations_trans_mean_m']:.3f} ± {r['relations_trans_std_m']:.3f} | "
-            f"{r['relations_rot_mean_deg']:.2f} | {r['n_loop_closures']} | {r['n_fallbacks']} |"
+            f"{r['relations_rot_mean_deg']:.2f} | {r.get('rpe_bad_steps', '—')} | "
+            f"{r['n_loop_closures']} | {r['n_fallbacks']} |"
         )
     summary = Path(args.out) / "summary.json"
     summary.parent.mkdir(parents=True, exist_ok=True)

@@ -352,6 +352,11 @@ def test_rpe_constant_drift_delta_1() -> None:
     assert res.trans_mean_m == pytest.approx(0.01, abs=1e-9)
     assert res.rot_rmse_deg == pytest.approx(0.5, abs=1e-7)
     assert res.rot_mean_deg == pytest.approx(0.5, abs=1e-7)
+    # every pair is off by exactly 0.01 m / 0.5°: outliers only below those bounds
+    assert rpe(ref, est, outlier_m=0.011, outlier_deg=0.6).n_outliers == 0
+    assert rpe(ref, est, outlier_m=0.009).n_outliers == N_STEPS - 1
+    assert rpe(ref, est, outlier_m=1.0, outlier_deg=0.4).n_outliers == N_STEPS - 1
+    assert res.n_outliers == 0  # no bounds given
     # RPE is invariant to a rigid alignment.
     aligned = rpe(ref, est, align=True)
     assert aligned.trans_rmse_m == pytest.approx(0.01, abs=1e-9)

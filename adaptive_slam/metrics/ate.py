@@ -63,13 +63,16 @@ class TrajectoryErrorResult:
 
 @dataclass(frozen=True)
 class RelativePoseErrorResult:
-    """RPE statistics over ``n_pairs`` pose pairs: translation in metres, rotation in degrees."""
+    """RPE statistics over ``n_pairs`` pose pairs: translation in metres, rotation in degrees;
+    ``n_outliers``: the pairs off by more than the outlier bounds given to :func:`rpe` (0 when
+    none were given)."""
 
     trans_rmse_m: float
     trans_mean_m: float
     rot_rmse_deg: float
     rot_mean_deg: float
     n_pairs: int
+    n_outliers: int = 0
 
     def to_dict(self) -> dict[str, float]:
         """The statistics as a flat ``{name: float}`` dict, e.g. for metrics.json."""
@@ -79,6 +82,7 @@ class RelativePoseErrorResult:
             "rot_rmse_deg": self.rot_rmse_deg,
             "rot_mean_deg": self.rot_mean_deg,
             "n_pairs": float(self.n_pairs),
+            "n_outliers": float(self.n_outliers),
         }
 
 
@@ -212,8 +216,14 @@ def rpe(
     all_pairs: bool = False,
     max_time_diff_s: float = 0.01,
     associate: str = "time",
+    outlier_m: float | None = None,
+    outlier_deg: float | None = None,
 ) -> RelativePoseErrorResult:
     """Relative pose error (evo's RPE) of ``estimate`` vs ``reference`` over pairs ``delta`` apart.
+    With ``outlier_m`` / ``outlier_deg``, ``n_outliers`` counts the pairs whose translational
+    error exceeds ``outlier_m`` or whose rotation error exceeds ``outlier_deg`` (with delta = 1
+    frame: the steps a tracker got wrong — less chaotic than the ATE, where one wrong step
+    shifts everything after it).
 
     ``delta_unit`` is one of "frames", "meters", "degrees", "radians" (evo's units; pairs are
     chosen on the associated estimate as evo does by default); ``all_pairs`` uses every pair
@@ -250,10 +260,16 @@ def rpe(
                 f"failed: {exc}"
             ) from None
         trans_stats, rot_stats = _stats(trans), _stats(rot)
+    over = np.zeros(len(trans.error), dtype=bool)
+    if outlier_m is not None:
+        over |= np.asarray(trans.error) > outlier_m
+    if outlier_deg is not None:
+        over |= np.asarray(rot.error) > outlier_deg
     return RelativePoseErrorResult(
         trans_rmse_m=trans_stats["rmse"],
         trans_mean_m=trans_stats["mean"],
         rot_rmse_deg=rot_stats["rmse"],
         rot_mean_deg=rot_stats["mean"],
         n_pairs=int(len(trans.error)),
+        n_outliers=int(over.sum()),
     )

@@ -102,7 +102,7 @@ def run_slam2d(
 
 def _trajectory_metrics(reference: Trajectory2D, estimate: Trajectory2D) -> dict[str, float]:
     a = ate(reference, estimate, align=True)
-    r = rpe(reference, estimate, delta=1, delta_unit="frames")
+    r = rpe(reference, estimate, delta=1, delta_unit="frames", outlier_m=0.3, outlier_deg=3.0)
     return {
         "ate_rmse_m": a.rmse_m,
         "ate_mean_m": a.mean_m,
@@ -110,6 +110,8 @@ def _trajectory_metrics(reference: Trajectory2D, estimate: Trajectory2D) -> dict
         "ate_n_pairs": a.n_pairs,
         "rpe_trans_rmse_m": r.trans_rmse_m,
         "rpe_rot_rmse_deg": r.rot_rmse_deg,
+        # consecutive steps off by more than 0.3 m or 3°: the tracker's wrong decisions
+        "rpe_bad_steps": r.n_outliers,
     }
 
 
