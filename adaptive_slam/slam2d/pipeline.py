@@ -366,13 +366,7 @@ class Slam2D:
                     # a self-similar structure into the wrong minimum; compare with the other
                     # hypotheses and the correlative search before accepting it
                     slid = True
-            if slid and best is not None:
-                self.counters["n_slides"] += 1
-                if t.fallback == "never":
-                    return best
-                alt = self._correlative(points, prediction, target, frame)
-                return alt if self._rank(alt, prediction) > self._rank(best, prediction) else best
-            self.counters["n_poor_matches"] += 1
+            self.counters["n_slides" if slid else "n_poor_matches"] += 1
         if t.fallback == "never" and best is not None:
             return best
         alt = self._correlative(points, prediction, target, frame)
