@@ -4,7 +4,9 @@ Runs ``adaptive-slam slam2d`` in-process on each ``carmen/*.gz`` of the data roo
 modes,
 using only the scans (the logged corrected poses serve as the reference, never as input), and prints
 one Markdown table ("bad steps": consecutive scans whose relative pose is off by more than 0.3 m
-or 3°, the tracker's wrong decisions). Usage::
+or 3°, the tracker's wrong decisions; "wrong loops": accepted closures off the reference by more
+than that; "revisits beyond radius": keyframes that truly came back to an old place which the
+estimate had drifted too far from for any closure search to propose it). Usage::
 
     python benchmarks/carmen_accuracy.py --out outputs/bench_carmen [--modes scan2scan,scan2map_lc]
 """
@@ -71,9 +73,10 @@ def main() -> int:
             rows.append({**m, "log": name, "mode": mode})
     print(
         "| log | mode | scans | scans/s | ATE RMSE (m) | RPE trans (m) | RPE rot (°) | "
-        "rel. trans mean ± std (m) | rel. rot mean (°) | bad steps | loops | fallbacks |"
+        "rel. trans mean ± std (m) | rel. rot mean (°) | bad steps | loops | wrong loops | "
+        "revisits beyond radius | fallbacks |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if r.get("error"):
             print(f"| {r['log']} | {r['mode']} | failed |")
@@ -83,7 +86,9 @@ def main() -> int:
             f"{r['ate_rmse_m']:.3f} | {r['rpe_trans_rmse_m']:.3f} | {r['rpe_rot_rmse_deg']:.2f} | "
             f"{r['relations_trans_mean_m']:.3f} ± {r['relations_trans_std_m']:.3f} | "
             f"{r['relations_rot_mean_deg']:.2f} | {r.get('rpe_bad_steps', '—')} | "
-            f"{r['n_loop_closures']} | {r['n_fallbacks']} |"
+            f"{r['n_loop_closures']} | {r.get('loops_wrong', '—')} | "
+            f"{r.get('revisits_beyond_search_radius', '—')} / {r.get('revisits', '—')} | "
+            f"{r['n_fallbacks']} |"
         )
     summary = Path(args.out) / "summary.json"
     summary.parent.mkdir(parents=True, exist_ok=True)

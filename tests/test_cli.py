@@ -192,6 +192,10 @@ def test_slam2d_sim_room_with_reference_and_snapshots(tmp_path: Path) -> None:
     assert metrics["relations_trans_mean_m"] < 0.02
     assert metrics["relations_rot_mean_deg"] < 0.5
     assert metrics["relations_trans_std_m"] >= 0 and metrics["relations_rot_std_deg"] >= 0
+    # every closure is checked against the reference, and none is wrong in the simulated room
+    assert metrics["loops_checked"] == metrics["n_loop_closures"]
+    assert metrics["loops_wrong"] == 0 and metrics["loops_wrong_detail"] == []
+    assert 0 <= metrics["revisits_beyond_search_radius"] <= metrics["revisits"]
     # snapshots at scans 0, 20, ..., 100
     snaps = sorted((out / "snapshots").glob("*.png"))
     expected = len(range(0, n, 20))

@@ -17,6 +17,7 @@ from adaptive_slam.geometry import se2
 from adaptive_slam.geometry.trajectory import Trajectory2D, write_tum
 from adaptive_slam.metrics import ate, relations_from_trajectory, relations_metric, rpe
 from adaptive_slam.slam2d.config import Slam2DConfig
+from adaptive_slam.slam2d.diagnostics import loop_diagnostics, reference_at
 from adaptive_slam.slam2d.filters import scan_to_points
 from adaptive_slam.slam2d.pipeline import Slam2D
 from adaptive_slam.slam2d.viewer import SlamViewer
@@ -90,6 +91,8 @@ def run_slam2d(
     }
     if reference is not None and len(trajectory) >= 3:
         metrics.update(_trajectory_metrics(reference, trajectory))
+        by_scan = {scan.index: t for scan, t in zip(processed, trajectory.timestamps, strict=True)}
+        metrics.update(_loop_fields(slam, by_scan, reference))
     if relations is not None:
         rel = relations_metric(trajectory, relations.t1, relations.t2, relations.delta)
         metrics.update(_relations_fields(rel.to_dict(), "relations file"))
@@ -113,6 +116,25 @@ def _trajectory_metrics(reference: Trajectory2D, estimate: Trajectory2D) -> dict
         # consecutive steps off by more than 0.3 m or 3°: the tracker's wrong decisions
         "rpe_bad_steps": r.n_outliers,
     }
+
+
+def _loop_fields(
+    slam: Slam2D, time_of_scan: dict[int, float], reference: Trajectory2D
+) -> dict[str, Any]:
+    """Wrong loop closures and revisits beyond the search radius (:mod:`.diagnostics`)."""
+    scans = np.array([kf.scan_index for kf in slam.keyframes], dtype=np.int64)
+    times = np.array([time_of_scan.get(int(i), np.nan) for i in scans])
+    kf_ref, _ = reference_at(reference, times)
+    lc = slam.config.loop_closure
+    diag = loop_diagnostics(
+        slam.graph.loops,
+        slam.graph.poses,
+        kf_ref,
+        scans,
+        min_separation=lc.min_separation_keyframes,
+        search_radius_m=lc.search_radius_m,
+    )
+    return diag.to_metrics()
 
 
 def _relations_fields(values: dict[str, float], source: str) -> dict[str, Any]:
