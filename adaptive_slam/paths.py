@@ -33,3 +33,16 @@ def data_path(*parts: str) -> Path | None:
         return None
     path = root.joinpath(*parts)
     return path if path.exists() else None
+
+
+def carmen_logs(stems: str = "") -> list[Path] | None:
+    """The shared CARMEN logs (``carmen/*.gz`` of the data root, sorted), or only those whose
+    name before ``-corrected`` is in the comma-separated ``stems``; ``None`` without the data."""
+    folder = data_path("carmen")
+    if folder is None:
+        return None
+    logs = sorted(folder.glob("*.gz"))
+    if stems:
+        wanted = set(stems.split(","))
+        logs = [p for p in logs if p.name.split("-corrected")[0] in wanted]
+    return logs

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 from adaptive_slam.cli import main as cli_main
-from adaptive_slam.paths import data_path
+from adaptive_slam.paths import carmen_logs
 
 MODES = {
     "scan2scan": ["--mode", "scan2scan", "--no-loop-closure"],
@@ -37,14 +37,10 @@ def main() -> int:
         "--table-only", action="store_true", help="print the table of the runs already in --out"
     )
     args = parser.parse_args()
-    folder = data_path("carmen")
-    if folder is None:
+    logs = carmen_logs(args.logs)
+    if logs is None:
         print("shared data not found: set ADAPTIVE_SLAM_DATA", file=sys.stderr)
         return 1
-    logs = sorted(folder.glob("*.gz"))
-    if args.logs:
-        wanted = set(args.logs.split(","))
-        logs = [p for p in logs if p.name.split("-corrected")[0] in wanted]
     rows = []
     for log in logs:
         name = log.name.split("-corrected")[0]

@@ -59,6 +59,7 @@ slam:
     slide_check: null        # null: on in scan2map, off in scan2scan
     slide_check_m: 0.3       # a good ICP result this far from its guess is checked against the rest
     prior_weight_per_m: 0.05 # candidates rank by inlier ratio less this per metre from the prediction
+    odometry_prior_weight_per_m: 0.3  # ... instead, with use_odometry (a far better prediction)
     prior_m_per_rad: 1.0     # ... counting a radian of rotation as this many metres
   map_filter:
     d_min_m: 0.1

@@ -587,3 +587,22 @@ def test_real_intel_relations() -> None:
     assert rel.t1[0] == pytest.approx(976052905.167303)
     np.testing.assert_allclose(rel.delta[0], [-0.05699, -0.12843, -1.68221])
     assert np.all(np.abs(rel.delta[:, 2]) <= math.pi + 1e-6)
+
+
+def test_carmen_logs_selects_by_stem(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from adaptive_slam.paths import carmen_logs
+
+    monkeypatch.setenv("ADAPTIVE_SLAM_DATA", str(tmp_path))
+    assert carmen_logs() is None  # no carmen/ folder
+    (tmp_path / "carmen").mkdir()
+    for stem in ("intel", "aces", "freiburg-079"):
+        (tmp_path / "carmen" / f"{stem}-corrected.log.gz").write_bytes(b"")
+    (tmp_path / "carmen" / "LICENSE.txt").write_text("not a log")
+    names = [p.name for p in carmen_logs() or []]
+    assert names == [
+        "aces-corrected.log.gz",
+        "freiburg-079-corrected.log.gz",
+        "intel-corrected.log.gz",
+    ]
+    chosen = carmen_logs("intel,freiburg-079,unknown") or []
+    assert [p.name for p in chosen] == ["freiburg-079-corrected.log.gz", "intel-corrected.log.gz"]

@@ -414,6 +414,21 @@ def test_candidates_rank_by_inlier_ratio_less_the_distance_from_the_prediction()
     assert plain._rank(far, prediction) > plain._rank(near, prediction)  # type: ignore[arg-type]
 
 
+def test_an_odometry_prediction_ranks_with_the_odometry_prior_weight() -> None:
+    near = _fake_match([1.1, 0.0, 0.0], 0.85)
+    slam = Slam2D(with_tracking(Slam2DConfig(), use_odometry=True))
+    beams = np.linspace(-np.pi / 2, np.pi / 2, 10)
+    with_odom = LaserScan(np.ones(10), beams, odometry=np.array([0.0, 0.0, 0.0]))
+    without = LaserScan(np.ones(10), beams)
+    slam._predict(with_odom)  # the first odometry reading only starts the odometry
+    prediction = slam._predict(replace(with_odom, odometry=np.array([1.0, 0.0, 0.0])))
+    np.testing.assert_allclose(prediction, [1.0, 0.0, 0.0])
+    assert slam._rank(near, prediction) == pytest.approx(0.85 - 0.3 * 0.1)  # type: ignore[arg-type]
+    # a scan without odometry is predicted by constant velocity: the LiDAR-only weight
+    slam._predict(without)
+    assert slam._rank(near, prediction) == pytest.approx(0.85 - 0.05 * 0.1)  # type: ignore[arg-type]
+
+
 def test_a_good_match_that_slid_far_from_its_guess_is_ranked_against_the_others(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

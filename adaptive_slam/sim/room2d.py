@@ -665,7 +665,7 @@ def simulate_run(
 
     seq = np.random.SeedSequence([seed, 0x5C4])
     scan_rng, odo_rng = (np.random.default_rng(c) for c in seq.spawn(2))
-    odo = _integrate_odometry(
+    odo = integrate_odometry(
         gt, odo_rng, OdometryNoise() if odometry_noise is None else odometry_noise
     )
 
@@ -684,10 +684,11 @@ def simulate_run(
     )
 
 
-def _integrate_odometry(
+def integrate_odometry(
     gt: FloatArray, rng: np.random.Generator, noise: OdometryNoise
 ) -> FloatArray:
-    """Noisy odometry poses (N, 3) from ground truth (N, 3): true increments plus seeded errors."""
+    """Noisy odometry poses (N, 3) from ground truth (N, 3): true increments plus seeded errors
+    of ``noise``, starting at ``gt[0]``."""
     n = len(gt)
     scale = 1.0 + noise.scale_error_sigma * rng.standard_normal()
     bias = noise.heading_drift_sigma_rad_per_m * rng.standard_normal()

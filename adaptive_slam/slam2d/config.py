@@ -41,7 +41,10 @@ class TrackingConfig:
     less ``prior_weight_per_m`` per metre of distance from the prediction (a radian counting as
     ``prior_m_per_rad`` metres; ``None``: the ratio alone), so that between near-equal fits — a
     corridor that looks the same a metre on, a scan that overlaps the map little — the one the
-    motion agrees with wins. With ``slide_check`` (``None``: on in scan-to-map, off in
+    motion agrees with wins. With ``use_odometry`` the prediction is the odometry's, good to a
+    few centimetres per metre rather than the metre a constant-velocity guess can miss by, and
+    ``odometry_prior_weight_per_m`` replaces ``prior_weight_per_m`` for every scan that the
+    odometry predicted. With ``slide_check`` (``None``: on in scan-to-map, off in
     scan-to-scan, where matching one previous scan slides often and the extra searches would
     halve the paper's mode's throughput), a good match whose ICP ended more than
     ``slide_check_m`` from its guess is not taken at once: ICP may have slid along a
@@ -88,6 +91,7 @@ class TrackingConfig:
     slide_check: bool | None = None
     slide_check_m: float = 0.3
     prior_weight_per_m: float | None = 0.05
+    odometry_prior_weight_per_m: float | None = 0.3
     prior_m_per_rad: float = 1.0
 
     @property

@@ -135,6 +135,7 @@ class Slam2D:
         self._version = 0
         self._since_loop_attempt = 0
         self._last_shape: FloatArray | None = None
+        self._odometry_predicted = False  # whether the current scan's prediction is odometry's
         self._speeds: list[float] = []
         self._pending: TrackedScan | None = None
         self.counters = {
@@ -323,11 +324,13 @@ class Slam2D:
 
     # --- internals -----------------------------------------------------------------------------
     def _predict(self, scan: LaserScan) -> FloatArray:
+        self._odometry_predicted = False
         if self.config.tracking.use_odometry and scan.odometry is not None:
             odom = np.asarray(scan.odometry, dtype=float)
             if self._last_odom is not None:
                 delta = se2.between(self._last_odom, odom)
                 self._last_odom = odom
+                self._odometry_predicted = True
                 return se2.compose(self._last_pose, delta)
             self._last_odom = odom
         return se2.compose(self._last_pose, self._motion)
@@ -379,15 +382,17 @@ class Slam2D:
 
     def _rank(self, match: _Match, prediction: FloatArray) -> float:
         """How a candidate match compares with the others: its inlier ratio, less
-        ``prior_weight_per_m`` per metre of distance from the prediction (rotation counted at
+        ``prior_weight_per_m`` (``odometry_prior_weight_per_m`` with ``use_odometry``) per metre
+        of distance from the prediction (rotation counted at
         ``prior_m_per_rad``), so that between near-equal fits the one the motion agrees with
         wins."""
         t = self.config.tracking
-        if t.prior_weight_per_m is None:
+        weight = t.odometry_prior_weight_per_m if self._odometry_predicted else t.prior_weight_per_m
+        if weight is None:
             return match.inlier_ratio
         d = se2.between(prediction, match.pose)
         dist = float(np.hypot(d[0], d[1])) + t.prior_m_per_rad * abs(float(d[2]))
-        return match.inlier_ratio - t.prior_weight_per_m * dist
+        return match.inlier_ratio - weight * dist
 
     def _correlative(
         self, points: FloatArray, prediction: FloatArray, target: TargetCloud, frame: FloatArray
