@@ -9,6 +9,7 @@ than that; "revisits beyond radius": keyframes that truly came back to an old pl
 estimate had drifted too far from for any closure search to propose it). Usage::
 
     python benchmarks/carmen_accuracy.py --out outputs/bench_carmen [--modes scan2scan,scan2map_lc]
+        [--logs intel,aces] [--repeat-voxels 0.04,0.06] [--table-only]
 """
 
 from __future__ import annotations
@@ -28,11 +29,28 @@ MODES = {
 }
 
 
+def _run(log: Path, mode: str, out: Path, overrides: list[str], read_only: bool) -> dict | None:
+    """One slam2d run's metrics (``None``: not there in read-only mode; ``error``: it failed)."""
+    if not read_only:
+        argv = ["slam2d", "--log", str(log), "--reference", "log", "--out", str(out)]
+        if cli_main([*argv, "--no-progress", *MODES[mode], *overrides]) != 0:
+            return {"error": True}
+    if not (out / "metrics.json").exists():
+        return None
+    return dict(json.loads((out / "metrics.json").read_text()))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", default="outputs/bench_carmen")
     parser.add_argument("--modes", default="scan2scan,scan2map,scan2map_lc")
     parser.add_argument("--logs", default="", help="comma-separated log stems (default: all)")
+    parser.add_argument(
+        "--repeat-voxels",
+        default="",
+        help="comma-separated local-map voxel sizes (m) of extra scan-to-map runs: the decisions "
+        "are chaotic, so a change is judged over several slightly different runs",
+    )
     parser.add_argument(
         "--table-only", action="store_true", help="print the table of the runs already in --out"
     )
@@ -41,32 +59,24 @@ def main() -> int:
     if logs is None:
         print("shared data not found: set ADAPTIVE_SLAM_DATA", file=sys.stderr)
         return 1
+    voxels = [v for v in args.repeat_voxels.split(",") if v]
     rows = []
+    repeats: list[tuple[str, str, list[dict | None]]] = []
     for log in logs:
         name = log.name.split("-corrected")[0]
         for mode in args.modes.split(","):
-            out = Path(args.out) / name / mode
-            if args.table_only:
-                if (out / "metrics.json").exists():
-                    m = json.loads((out / "metrics.json").read_text())
-                    rows.append({**m, "log": name, "mode": mode})
-                continue
-            argv = [
-                "slam2d",
-                "--log",
-                str(log),
-                "--reference",
-                "log",
-                "--out",
-                str(out),
-                "--no-progress",
-                *MODES[mode],
-            ]
-            if cli_main(argv) != 0:
-                rows.append({"log": name, "mode": mode, "error": True})
-                continue
-            m = json.loads((out / "metrics.json").read_text())
-            rows.append({**m, "log": name, "mode": mode})
+            base = Path(args.out) / name / mode
+            m = _run(log, mode, base, [], args.table_only)
+            if m is not None:
+                rows.append({**m, "log": name, "mode": mode})
+            if voxels and mode != "scan2scan":  # scan-to-scan has no local map
+                runs = [m]
+                for v in voxels:
+                    extra = [f"slam.tracking.local_map_voxel_m={v}"]
+                    out = base.parent / f"{mode}_voxel{v}"
+                    runs.append(_run(log, mode, out, extra, args.table_only))
+                if any(r is not None for r in runs[1:]):
+                    repeats.append((name, mode, runs))
     print(
         "| log | mode | scans | scans/s | ATE RMSE (m) | RPE trans (m) | RPE rot (°) | "
         "rel. trans mean ± std (m) | rel. rot mean (°) | bad steps | loops | wrong loops | "
@@ -86,6 +96,20 @@ def main() -> int:
             f"{r.get('revisits_beyond_search_radius', '—')} / {r.get('revisits', '—')} | "
             f"{r['n_fallbacks']} |"
         )
+    if repeats:
+        print(f"\nRuns with the local map at 0.05 m (default) / {' / '.join(voxels)} m:\n")
+        print("| log | mode | ATE RMSE (m) | bad steps | wrong loops |")
+        print("|---|---|---|---|---|")
+        for name, mode, runs in repeats:
+            cells = []
+            columns = (("ate_rmse_m", "{:.3f}"), ("rpe_bad_steps", "{}"), ("loops_wrong", "{}"))
+            for key, fmt in columns:
+                values = [
+                    "—" if r is None or r.get("error") else fmt.format(r.get(key, "—"))
+                    for r in runs
+                ]
+                cells.append(" / ".join(values))
+            print(f"| {name} | {mode} | {' | '.join(cells)} |")
     summary = Path(args.out) / "summary.json"
     summary.parent.mkdir(parents=True, exist_ok=True)
     summary.write_text(json.dumps(rows, indent=2))
