@@ -9,7 +9,7 @@ than that; "revisits beyond radius": keyframes that truly came back to an old pl
 estimate had drifted too far from for any closure search to propose it). Usage::
 
     python benchmarks/carmen_accuracy.py --out outputs/bench_carmen [--modes scan2scan,scan2map_lc]
-        [--logs intel,aces] [--repeat-voxels 0.04,0.06] [--table-only]
+        [--logs intel,aces] [--repeat-voxels 0.04,0.06] [--table-only] [key=value ...]
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ def main() -> int:
     parser.add_argument(
         "--table-only", action="store_true", help="print the table of the runs already in --out"
     )
+    parser.add_argument("overrides", nargs="*", help="slam2d config overrides for every run")
     args = parser.parse_args()
     logs = carmen_logs(args.logs)
     if logs is None:
@@ -66,13 +67,13 @@ def main() -> int:
         name = log.name.split("-corrected")[0]
         for mode in args.modes.split(","):
             base = Path(args.out) / name / mode
-            m = _run(log, mode, base, [], args.table_only)
+            m = _run(log, mode, base, args.overrides, args.table_only)
             if m is not None:
                 rows.append({**m, "log": name, "mode": mode})
             if voxels and mode != "scan2scan":  # scan-to-scan has no local map
                 runs = [m]
                 for v in voxels:
-                    extra = [f"slam.tracking.local_map_voxel_m={v}"]
+                    extra = [*args.overrides, f"slam.tracking.local_map_voxel_m={v}"]
                     out = base.parent / f"{mode}_voxel{v}"
                     runs.append(_run(log, mode, out, extra, args.table_only))
                 if any(r is not None for r in runs[1:]):
