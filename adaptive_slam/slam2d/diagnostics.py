@@ -57,10 +57,9 @@ def reference_at(
     order = np.argsort(t_ref)
     t_sorted = t_ref[order]
     q = np.asarray(times, dtype=float)
-    hi = np.clip(np.searchsorted(t_sorted, q), 1, max(len(t_sorted) - 1, 1))
-    lo = hi - 1
-    if len(t_sorted) == 1:
-        hi = lo = np.zeros(len(q), dtype=np.int64)
+    after = np.searchsorted(t_sorted, q)  # the neighbours on either side, clipped to the ends
+    lo = np.clip(after - 1, 0, len(t_sorted) - 1)
+    hi = np.clip(after, 0, len(t_sorted) - 1)
     pick = np.where(np.abs(t_sorted[lo] - q) <= np.abs(t_sorted[hi] - q), lo, hi)
     valid = np.abs(t_sorted[pick] - q) <= max_time_diff_s
     poses = np.asarray(reference.poses, dtype=float)[order[pick]].copy()
