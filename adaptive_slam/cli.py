@@ -134,6 +134,8 @@ def cmd_slam2d(args: argparse.Namespace) -> int:
         slam_cfg,
         reference=reference,
         relations=relations,
+        relations_time_offset_s=float(cfg["relations_time_offset_s"]),
+        relations_time_tolerance_s=float(cfg["relations_time_tolerance_s"]),
         viewer=viewer,
         progress=bool(cfg["progress"]) and sys.stderr.isatty(),
     )

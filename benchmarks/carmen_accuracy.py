@@ -6,7 +6,10 @@ using only the scans (the logged corrected poses serve as the reference, never a
 one Markdown table ("bad steps": consecutive scans whose relative pose is off by more than 0.3 m
 or 3°, the tracker's wrong decisions; "wrong loops": accepted closures off the reference by more
 than that; "revisits beyond radius": keyframes that truly came back to an old place which the
-estimate had drifted too far from for any closure search to propose it). Usage::
+estimate had drifted too far from for any closure search to propose it). Where the published
+relations of Kümmerle et al. 2009 share scans with a corrected log (Intel: 109 of 2984 relations,
+the log re-timed by ``PUBLISHED[name]``'s offset), a second table scores every run on them, for
+the like-for-like comparison with the published scan-matching and graph-mapping figures. Usage::
 
     python benchmarks/carmen_accuracy.py --out outputs/bench_carmen [--modes scan2scan,scan2map_lc]
         [--logs intel,aces] [--repeat-voxels 0.04,0.06] [--table-only] [key=value ...]
@@ -19,14 +22,69 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from adaptive_slam.cli import main as cli_main
-from adaptive_slam.paths import carmen_logs
+from adaptive_slam.datasets import read_relations, read_scan_log
+from adaptive_slam.datasets.log import scan_times
+from adaptive_slam.errors import AdaptiveSlamError
+from adaptive_slam.geometry.trajectory import Trajectory2D, read_trajectory
+from adaptive_slam.metrics import relations_metric
+from adaptive_slam.paths import carmen_logs, data_path
 
 MODES = {
     "scan2scan": ["--mode", "scan2scan", "--no-loop-closure"],
     "scan2map": ["--mode", "scan2map", "--no-loop-closure"],
     "scan2map_lc": ["--mode", "scan2map", "--loop-closure"],
 }
+
+
+# log stem -> (relations file under the data root, seconds the relations' clock is ahead of the
+# log's, match tolerance in s). Intel's offset: at it, 393 of the relations' 1791 timestamps lie
+# within 6 ms of a scan of the corrected log (by chance one would expect about 3); the jitter
+# between the two clocks' stamps of one scan is up to about 5 ms
+PUBLISHED = {"intel": ("relations/intel.relations", 976052857.3372, 0.005)}
+
+
+def _published(log: Path, runs: list[tuple[str, Path]]) -> list[str]:
+    """Table rows: each run's relations error on the published relations of ``log``."""
+    name = log.name.split("-corrected")[0]
+    rel_path = data_path(PUBLISHED[name][0]) if name in PUBLISHED else None
+    if rel_path is None:
+        return []
+    _, offset, tol = PUBLISHED[name]
+    relations = read_relations(rel_path)
+    scans = read_scan_log(log).scans
+    base = scan_times(scans)  # the time base of trajectory.tum (indices where times go back)
+    stamps = np.array([scan.timestamp for scan in scans])
+    logged = [i for i, scan in enumerate(scans) if scan.logged_pose is not None]
+    reference = (base[logged], np.array([scans[i].logged_pose for i in logged]))
+    rows = []
+    for label, out in [("reference (the log's poses)", None), *runs]:
+        if out is None:
+            times, poses = reference
+        elif (out / "trajectory.tum").exists():
+            est = read_trajectory(out / "trajectory.tum")
+            times, poses = est.timestamps, est.poses
+        else:
+            continue
+        idx = np.searchsorted(base, times).clip(0, len(base) - 1)
+        try:
+            r = relations_metric(
+                Trajectory2D(stamps[idx], poses),
+                relations.t1 - offset,
+                relations.t2 - offset,
+                relations.delta,
+                time_tolerance_s=tol,
+            )
+        except AdaptiveSlamError as exc:
+            rows.append(f"| {name} | {label} | {exc} |")
+            continue
+        rows.append(
+            f"| {name} | {label} | {r.n_relations} | {r.trans_mean_m:.3f} ± {r.trans_std_m:.3f} | "
+            f"{r.rot_mean_deg:.2f} ± {r.rot_std_deg:.2f} |"
+        )
+    return rows
 
 
 def _run(log: Path, mode: str, out: Path, overrides: list[str], read_only: bool) -> dict | None:
@@ -63,13 +121,17 @@ def main() -> int:
     voxels = [v for v in args.repeat_voxels.split(",") if v]
     rows = []
     repeats: list[tuple[str, str, list[dict | None]]] = []
+    published: list[str] = []
     for log in logs:
         name = log.name.split("-corrected")[0]
+        run_dirs: list[tuple[str, Path]] = []
         for mode in args.modes.split(","):
             base = Path(args.out) / name / mode
             m = _run(log, mode, base, args.overrides, args.table_only)
             if m is not None:
                 rows.append({**m, "log": name, "mode": mode})
+            run_dirs += [(mode, base)]
+            run_dirs += [(f"{mode}_voxel{v}", base.parent / f"{mode}_voxel{v}") for v in voxels]
             if voxels and mode != "scan2scan":  # scan-to-scan has no local map
                 runs = [m]
                 for v in voxels:
@@ -78,6 +140,7 @@ def main() -> int:
                     runs.append(_run(log, mode, out, extra, args.table_only))
                 if any(r is not None for r in runs[1:]):
                     repeats.append((name, mode, runs))
+        published += _published(log, run_dirs)
     print(
         "| log | mode | scans | scans/s | ATE RMSE (m) | RPE trans (m) | RPE rot (°) | "
         "rel. trans mean ± std (m) | rel. rot mean (°) | bad steps | loops | wrong loops | "
@@ -111,6 +174,11 @@ def main() -> int:
                 ]
                 cells.append(" / ".join(values))
             print(f"| {name} | {mode} | {' | '.join(cells)} |")
+    if published:
+        print("\nOn the published relations (Kümmerle et al. 2009) whose two scans the log kept:\n")
+        print("| log | run | relations | trans mean ± std (m) | rot mean ± std (°) |")
+        print("|---|---|---|---|---|")
+        print("\n".join(published))
     summary = Path(args.out) / "summary.json"
     summary.parent.mkdir(parents=True, exist_ok=True)
     summary.write_text(json.dumps(rows, indent=2))

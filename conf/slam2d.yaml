@@ -5,6 +5,8 @@ log: sim:hallway        # CARMEN log (.log/.gz), RPLIDAR CSV or folder, or sim:h
 out: outputs/slam2d
 reference: null         # TUM/KITTI file, a log with pose fields, or "log" (the input's pose fields)
 relations: null         # Freiburg .relations file
+relations_time_offset_s: 0.0      # subtracted from the relations' timestamps (a log re-timed)
+relations_time_tolerance_s: 0.001 # a relation's end matches the scan nearest in time within this
 lenient: false          # skip and count malformed log lines instead of stopping
 view: false             # live matplotlib window
 snapshot_every: 0       # >0: headless PNG snapshots every N scans under OUT/snapshots

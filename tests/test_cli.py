@@ -407,3 +407,35 @@ def test_outputs_have_the_default_file_permissions(tmp_path: Path) -> None:
     for name in ("trajectory.tum", "map.png", "map.npy", "metrics.json"):
         mode = stat.S_IMODE((tmp_path / name).stat().st_mode)
         assert mode == 0o666 & ~umask, (name, oct(mode))
+
+
+def test_slam2d_relations_file_on_a_shifted_clock(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a relations file recorded on another clock (the published Intel relations are 976052857 s
+    # ahead of the shared corrected log): with the offset given, every relation matches a scan;
+    # without it none does, and the run stops with an error naming both time spans
+    from adaptive_slam.cli import load_log
+    from adaptive_slam.datasets import Relations, write_relations
+    from adaptive_slam.geometry import se2
+
+    scans = load_log("sim:room").scans
+    times = np.array([scan.timestamp for scan in scans])
+    poses = np.array([scan.logged_pose for scan in scans])
+    pairs = [(i, i + 1) for i in range(0, 100, 3)] + [(0, 60), (10, 90)]
+    i1, i2 = np.array(pairs).T
+    offset = 1000.0
+    path = tmp_path / "room.relations"
+    delta = se2.between_many(poses[i1], poses[i2])
+    relations = Relations(times[i1] + offset, times[i2] + offset, delta)
+    write_relations(path, relations)
+    out = tmp_path / "out"
+    argv = ["slam2d", "--log", "sim:room", "--out", str(out), "--no-progress"]
+    argv += ["--relations", str(path), f"relations_time_offset_s={offset}"]
+    assert main(argv) == 0
+    metrics = read_metrics(out)
+    assert metrics["relations_source"] == "relations file"
+    assert metrics["relations_n_relations"] == len(pairs) and metrics["relations_n_unmatched"] == 0
+    assert metrics["relations_trans_mean_m"] < 0.02  # measured: 2.1 mm
+    assert main(argv[:-1] + ["--out", str(tmp_path / "unshifted")]) != 0
+    assert "relations span [1000.000000, 1040.000000] s" in capsys.readouterr().err

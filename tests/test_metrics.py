@@ -121,6 +121,16 @@ def test_relations_time_tolerance() -> None:
         relations_metric(est, t1, t2, delta, time_tolerance_s=1e-4)
 
 
+def test_relations_with_both_ends_on_one_pose_are_skipped() -> None:
+    # with a tolerance wider than the estimate's spacing, both ends of a short relation can land
+    # on the same pose; such a relation is not in the estimate and is counted as unmatched
+    est = _hand_estimate()
+    t1, t2 = np.array([0.0, 0.95, 0.0]), np.array([1.0, 1.05, 0.1])
+    res = relations_metric(est, t1, t2, DELTA[[0, 1, 2]], time_tolerance_s=0.2)
+    assert res.n_relations == 1 and res.n_unmatched == 2
+    assert res.trans_mean_m == pytest.approx(E_T[0], abs=1e-12)
+
+
 def test_relations_no_match_raises_with_ranges() -> None:
     with pytest.raises(AdaptiveSlamError) as info:
         relations_metric(_hand_estimate(), T1 + 100.0, T2 + 100.0, DELTA)

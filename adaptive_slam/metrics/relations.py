@@ -135,9 +135,10 @@ def relations_metric(
     ``t1``, ``t2`` (N,) are relation timestamps in seconds and ``delta`` (N, 3) the reference
     relative poses [x (m), y (m), yaw (rad)] of the scan at ``t2`` in the frame of the scan at
     ``t1``. Each timestamp is matched to the nearest estimate timestamp within
-    ``time_tolerance_s``; relations with an unmatched end are skipped and counted in
-    ``n_unmatched``. Raises AdaptiveSlamError when no relation matches, or when the estimate has
-    duplicate timestamps (the look-up would be ambiguous).
+    ``time_tolerance_s``; relations with an unmatched end, or whose two ends match the same
+    estimate pose (a tolerance wider than the gap between two scans of the relations' log),
+    are skipped and counted in ``n_unmatched``. Raises AdaptiveSlamError when no relation
+    matches, or when the estimate has duplicate timestamps (the look-up would be ambiguous).
     """
     a, b, d = _check_relations(t1, t2, delta)
     if len(estimate) == 0:
@@ -153,7 +154,7 @@ def relations_metric(
         )
     i1, ok1 = _lookup(sorted_times, order, a, time_tolerance_s)
     i2, ok2 = _lookup(sorted_times, order, b, time_tolerance_s)
-    matched = ok1 & ok2
+    matched = ok1 & ok2 & (i1 != i2)  # two ends on one pose: a relation the estimate lacks
     n_matched = int(np.count_nonzero(matched))
     if n_matched == 0:
         raise AdaptiveSlamError(

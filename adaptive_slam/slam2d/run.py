@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from adaptive_slam.atomic import atomic_path, write_json
-from adaptive_slam.datasets import Relations, ScanLog
+from adaptive_slam.datasets import LaserScan, Relations, ScanLog
 from adaptive_slam.datasets.log import scan_times
 from adaptive_slam.geometry import se2
 from adaptive_slam.geometry.trajectory import Trajectory2D, write_tum
@@ -51,10 +51,16 @@ def run_slam2d(
     *,
     reference: Trajectory2D | None = None,
     relations: Relations | None = None,
+    relations_time_offset_s: float = 0.0,
+    relations_time_tolerance_s: float = 1e-3,
     viewer: SlamViewer | None = None,
     progress: bool = True,
 ) -> Slam2DRun:
-    """Process every scan of ``log``; evaluate against ``reference`` / ``relations`` if given."""
+    """Process every scan of ``log``; evaluate against ``reference`` / ``relations`` if given.
+
+    A relations file is matched on the scans' own timestamps (less ``relations_time_offset_s``
+    from the relations' times, within ``relations_time_tolerance_s``), even where the log's time
+    base falls back to scan indices: the relations were recorded on the raw log's clock."""
     slam = Slam2D(config)
     processed = []
     start = time.perf_counter()
@@ -94,13 +100,28 @@ def run_slam2d(
         by_scan = {scan.index: t for scan, t in zip(processed, trajectory.timestamps, strict=True)}
         metrics.update(_loop_fields(slam, by_scan, reference))
     if relations is not None:
-        rel = relations_metric(trajectory, relations.t1, relations.t2, relations.delta)
+        rel = relations_metric(
+            _on_scan_clock(processed, trajectory),
+            relations.t1 - relations_time_offset_s,
+            relations.t2 - relations_time_offset_s,
+            relations.delta,
+            time_tolerance_s=relations_time_tolerance_s,
+        )
         metrics.update(_relations_fields(rel.to_dict(), "relations file"))
     elif reference is not None and len(trajectory) >= 3:
         derived = relations_from_trajectory(reference)
         rel = relations_metric(trajectory, derived.t1, derived.t2, derived.delta)
         metrics.update(_relations_fields(rel.to_dict(), "reference, consecutive scans"))
     return Slam2DRun(slam, trajectory, metrics)
+
+
+def _on_scan_clock(scans: list[LaserScan], trajectory: Trajectory2D) -> Trajectory2D:
+    """The trajectory on its scans' timestamps, without the scans whose timestamp is not finite
+    or is shared with another scan (a look-up by time would be ambiguous there)."""
+    times = np.array([scan.timestamp for scan in scans], dtype=float)
+    _, inverse, counts = np.unique(times, return_inverse=True, return_counts=True)
+    keep = np.isfinite(times) & (counts[inverse] == 1)
+    return Trajectory2D(times[keep], trajectory.poses[keep])
 
 
 def _trajectory_metrics(reference: Trajectory2D, estimate: Trajectory2D) -> dict[str, float]:
