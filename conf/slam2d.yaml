@@ -63,6 +63,10 @@ slam:
     prior_weight_per_m: 0.05 # candidates rank by inlier ratio less this per metre from the prediction
     odometry_prior_weight_per_m: 0.3  # ... instead, with use_odometry (a far better prediction)
     prior_m_per_rad: 1.0     # ... counting a radian of rotation as this many metres
+    revise_previous: false   # keep a scan's runner-up pose and let the next scan decide
+    revision_margin: 0.15    # ... a runner-up ranks within this of the chosen pose
+    rival_min_m: 0.3         # ... and lies more than this
+    rival_min_rad: 0.05      # ... or this from it
   map_filter:
     d_min_m: 0.1
     outlier_radius_m: 0.25

@@ -248,6 +248,32 @@ def test_pose_graph_usable_after_rejected_node() -> None:
     np.testing.assert_allclose(poses, [[0, 0, 0], [1, 0, 0]], atol=1e-9)
 
 
+def test_pose_graph_replaces_the_last_odometry_edge() -> None:
+    graph = PoseGraph2D()
+    graph.add_node(np.zeros(3))
+    graph.add_node(np.array([1.0, 0.0, 0.1]), np.array([1.0, 0.0, 0.1]))
+    graph.optimize()
+    graph.add_node(np.array([2.0, 0.0, 0.2]), np.array([1.0, 0.0, 0.1]))
+    graph.optimize()
+    moved = graph.replace_last_odometry(np.array([0.2, 1.5, 1.2])).copy()
+    np.testing.assert_allclose(moved[:2], [[0, 0, 0], [1, 0, 0.1]], atol=1e-9)
+    np.testing.assert_allclose(
+        moved[2], se2.compose(np.array([1.0, 0.0, 0.1]), np.array([0.2, 1.5, 1.2])), atol=1e-6
+    )
+    # the chain goes on from the moved node
+    graph.add_node(moved[2], np.array([1.0, 0.0, 0.0]))
+    poses = graph.optimize()
+    np.testing.assert_allclose(poses[3], se2.compose(moved[2], np.array([1.0, 0, 0])), atol=1e-6)
+    # a node with a loop edge is not a leaf; a node not yet optimised has no edge to replace
+    graph.add_loop(0, 3, se2.between(poses[0], poses[3]))
+    graph.optimize()
+    with pytest.raises(ValueError, match="loop edge"):
+        graph.replace_last_odometry(np.zeros(3))
+    graph.add_node(np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="no optimised odometry edge"):
+        graph.replace_last_odometry(np.zeros(3))
+
+
 # --------------------------------------------------------------------------------------------------
 # Slam2D on the simulated hallway
 # --------------------------------------------------------------------------------------------------
@@ -459,6 +485,52 @@ def test_a_good_match_that_slid_far_from_its_guess_is_ranked_against_the_others(
     assert with_tracking(scan2scan, slide_check=True).tracking.slide_check_enabled
     unchecked, slam = run(with_tracking(Slam2DConfig(), slide_check=False))
     assert unchecked is results[0] and slam.counters["n_slides"] == 0
+
+
+def _committed_off_by(
+    scans: list[LaserScan], n: int, offset: FloatArray, rival_rank: float
+) -> tuple[Slam2D, FloatArray]:
+    """Track ``n`` room scans with ``revise_previous``, commit the last one ``offset`` (in its
+    frame) off its tracked pose, and give it the tracked pose as runner-up with ``rival_rank``
+    (relative to the committed pose's rank); returns the SLAM and the tracked pose."""
+    from adaptive_slam.slam2d.pipeline import _Rival
+
+    slam = Slam2D(with_tracking(without_loops(Slam2DConfig()), revise_previous=True))
+    for scan in scans[: n - 1]:
+        slam.step(scan)
+    tracked = slam.track(scans[n - 1])
+    good = tracked.pose.copy()
+    before = slam.graph.poses[-1].copy()
+    wrong = se2.compose(good, offset)
+    tracked.pose = wrong
+    slam._last_pose = wrong
+    slam._motion = se2.between(before, wrong)
+    slam._rival_candidate = _Rival(good, se2.between(before, good), 0.9 + rival_rank, 0.9, None)
+    slam.commit(tracked, keyframe=True)
+    assert slam._rival is not None and slam._rival.keyframe == len(slam.keyframes) - 1
+    return slam, good
+
+
+def test_the_next_scan_revises_a_keyframe_committed_at_the_wrong_one_of_two_fits(
+    room_scans: list[LaserScan],
+) -> None:
+    # scan 9 is committed 0.5 m / 8° off with its tracked (right) pose as a runner-up ranked 0.01
+    # lower; scan 10 fits far better from the runner-up's map and motion, so the sum of the two
+    # ranks revises keyframe 9: its pose moves back, the local map is rebuilt, and the trajectory
+    # is right again
+    slam, good = _committed_off_by(room_scans, 10, np.array([0.5, 0.0, 0.14]), -0.01)
+    kf = len(slam.keyframes) - 1
+    result = slam.step(room_scans[10])
+    assert result.stats["revised_previous"]
+    assert slam.counters["n_revision_checks"] == 1 and slam.counters["n_revisions"] == 1
+    np.testing.assert_allclose(slam.graph.poses[kf], good, atol=1e-6)
+    truth = reference_of(room_scans[:11])
+    assert ate(truth, slam.trajectory()).rmse_m < 0.05
+    # a runner-up far worse than the committed pose keeps it: nothing is revised
+    slam, _ = _committed_off_by(room_scans, 10, np.array([0.5, 0.0, 0.14]), -2.0)
+    result = slam.step(room_scans[10])
+    assert not result.stats["revised_previous"] and slam.counters["n_revisions"] == 0
+    assert slam.counters["n_revision_checks"] == 1
 
 
 # --------------------------------------------------------------------------------------------------

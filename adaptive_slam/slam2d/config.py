@@ -50,6 +50,14 @@ class TrackingConfig:
     ``slide_check_m`` from its guess is not taken at once: ICP may have slid along a
     self-similar structure into the wrong minimum, so the other hypotheses and the correlative
     search are ranked against it.
+
+    With ``revise_previous`` (scan-to-map only), a scan whose search found a runner-up — a
+    candidate more than ``rival_min_m`` or ``rival_min_rad`` from the chosen pose and ranked
+    within ``revision_margin`` of it — keeps it for one scan: the next scan is matched both
+    as usual and as if the previous scan had been at the runner-up (the local map with that
+    keyframe moved, the motion from it), and the branch whose two ranks sum higher is kept.
+    Taking the runner-up replaces the previous keyframe's odometry edge. A scan whose keyframe
+    closed a loop is never revised.
     """
 
     variant: str = "gn_p2pl"
@@ -93,6 +101,10 @@ class TrackingConfig:
     prior_weight_per_m: float | None = 0.05
     odometry_prior_weight_per_m: float | None = 0.3
     prior_m_per_rad: float = 1.0
+    revise_previous: bool = False
+    revision_margin: float = 0.15
+    rival_min_m: float = 0.3
+    rival_min_rad: float = 0.05
 
     @property
     def good_match_ratio(self) -> float:

@@ -69,6 +69,20 @@ class _Match:
 
 
 @dataclass
+class _Rival:
+    """The runner-up pose of the last tracked scan, kept for one scan (``revise_previous``):
+    ``pose`` in the world, ``motion`` from the scan before, ``rank`` and the chosen pose's
+    ``chosen_rank``, ``shape`` of its ICP information, ``keyframe`` id once committed."""
+
+    pose: FloatArray
+    motion: FloatArray
+    rank: float
+    chosen_rank: float
+    shape: FloatArray | None
+    keyframe: int | None = None
+
+
+@dataclass
 class TrackedScan:
     """A scan aligned by :meth:`Slam2D.track` but not yet committed to the map: what a controller
     sees before deciding whether it becomes a keyframe and whether a loop search runs.
@@ -138,6 +152,9 @@ class Slam2D:
         self._odometry_predicted = False  # whether the current scan's prediction is odometry's
         self._speeds: list[float] = []
         self._pending: TrackedScan | None = None
+        self._candidates: list[_Match] = []  # every match the current scan's search refined
+        self._rival: _Rival | None = None  # the previous scan's runner-up, for revise_previous
+        self._rival_candidate: _Rival | None = None  # the pending scan's, until it is committed
         self.counters = {
             "n_scans": 0,
             "n_skipped_scans": 0,
@@ -151,6 +168,8 @@ class Slam2D:
             "n_loop_closures": 0,
             "n_loop_rejected": 0,
             "n_loop_pruned": 0,
+            "n_revision_checks": 0,
+            "n_revisions": 0,
         }
 
     # --- pipeline protocol -------------------------------------------------------------------
@@ -210,6 +229,7 @@ class Slam2D:
                 f"scan {self._pending.scan.index} is tracked but not committed; commit() it first"
             )
         start = time.perf_counter()
+        rival, self._rival, self._rival_candidate = self._rival, None, None
         points, fstats = scan_to_points(scan, self.config.scan_filter)
         self.counters["n_invalid_beams"] += fstats.n_nonfinite
         stats: dict[str, Any] = {"scan_index": scan.index, "n_points": len(points)}
@@ -229,8 +249,7 @@ class Slam2D:
         else:
             self.counters["n_scans"] += 1
             prediction = self._predict(scan)
-            match = self._match(points, prediction)
-            match = self._resolve_degeneracy(points, match)
+            match, prediction, revised = self._track_with_revision(points, prediction, rival)
             t = self.config.tracking
             self._last_shape = _translation_shape(match.icp, t.min_information_ratio)
             pose = match.pose
@@ -243,6 +262,7 @@ class Slam2D:
                 final_error_m=match.icp.final_error,
                 inlier_ratio=match.inlier_ratio,
                 fallback=match.fallback,
+                revised_previous=revised,
                 **self._schema_stats(points, match),
             )
             motion = se2.between(self.graph.poses[-1], pose)
@@ -277,14 +297,19 @@ class Slam2D:
         pose = tracked.pose
         closed = False
         is_keyframe = tracked.keyframe_rule if keyframe is None else bool(keyframe)
+        rival, self._rival_candidate = self._rival_candidate, None
         if is_keyframe:
             closed = self._add_keyframe(points, scan, pose, loop)
             pose = self._last_pose
+            if rival is not None:
+                rival.keyframe = len(self.keyframes) - 1
         else:
             kf = len(self.keyframes) - 1
             self._track.append((scan.timestamp, kf, se2.between(self.graph.poses[kf], pose)))
         if self.config.tracking.mode == "scan2scan":
             self._prev_points = TargetCloud(points, self.config.tracking.icp.normal_neighbours)
+        # a closure verified this pose against old keyframes: no runner-up can revise it
+        self._rival = None if closed else rival
         stats.update(
             time_ms=tracked.elapsed_ms + 1e3 * (time.perf_counter() - start),
             **tracked.match,
@@ -344,6 +369,90 @@ class Slam2D:
         assert self._local is not None
         return self._local, np.zeros(3)
 
+    def _track_branch(self, points: FloatArray, prediction: FloatArray) -> tuple[_Match, float]:
+        """Match a scan from ``prediction`` against the current target; its rank."""
+        self._candidates = []
+        match = self._resolve_degeneracy(points, self._match(points, prediction))
+        return match, self._rank(match, prediction)
+
+    def _track_with_revision(
+        self, points: FloatArray, prediction: FloatArray, rival: _Rival | None
+    ) -> tuple[_Match, FloatArray, bool]:
+        """Match the scan; with a runner-up for the previous scan (``revise_previous``), also
+        match it as if the previous scan had been at the runner-up pose — its local map, its
+        motion — and keep the branch whose two ranks (previous scan + this one) sum higher.
+
+        Single-scan ranking rarely errs on a correct map, but when it does (two near-equal fits,
+        a corridor a metre on), the next scans are matched against the wrong map from a wrong
+        prediction and the error cascades; the next scan is usually what tells the two apart.
+        Taking the runner-up moves the previous keyframe (its odometry edge is replaced) and
+        rebuilds the local map. Returns the match, the prediction it ranked against, and
+        whether the previous scan was revised."""
+        t = self.config.tracking
+        speeds = list(self._speeds)
+        match, rank = self._track_branch(points, prediction)
+        candidates = self._candidates
+        revised = False
+        if rival is not None:
+            self.counters["n_revision_checks"] += 1
+            saved = (self._last_pose, self._motion, self._local, self._speeds)
+            counters = dict(self.counters)
+            delta = (
+                se2.between(self._last_pose, prediction)
+                if self._odometry_predicted
+                else rival.motion
+            )
+            self._last_pose, self._motion, self._speeds = rival.pose, rival.motion, speeds
+            if rival.keyframe is not None:
+                self._local = self._build_local_map({rival.keyframe: rival.pose})
+            prediction_b = se2.compose(rival.pose, delta)
+            match_b, rank_b = self._track_branch(points, prediction_b)
+            self.counters.update(counters)  # the searches of the branch not taken are not counted
+            if rival.rank + rank_b > rival.chosen_rank + rank:
+                self.counters["n_revisions"] += 1
+                self._revise_previous(rival)
+                match, prediction, revised = match_b, prediction_b, True
+                candidates = self._candidates
+            else:
+                self._last_pose, self._motion, self._local, self._speeds = saved
+        if t.revise_previous and t.mode == "scan2map":
+            self._rival_candidate = self._runner_up(match, rank, prediction, candidates)
+        return match, prediction, revised
+
+    def _runner_up(
+        self, match: _Match, rank: float, prediction: FloatArray, candidates: list[_Match]
+    ) -> _Rival | None:
+        """The best-ranked candidate at least ``rival_min_m`` / ``rival_min_rad`` away from the
+        chosen pose and within ``revision_margin`` of its rank, if any."""
+        t = self.config.tracking
+        best: tuple[float, _Match] | None = None
+        for c in candidates:
+            if not c.icp.success:
+                continue
+            d = se2.between(match.pose, c.pose)
+            if np.hypot(d[0], d[1]) <= t.rival_min_m and abs(d[2]) <= t.rival_min_rad:
+                continue
+            r = self._rank(c, prediction)
+            if r >= rank - t.revision_margin and (best is None or r > best[0]):
+                best = (r, c)
+        if best is None:
+            return None
+        r, c = best
+        shape = _translation_shape(c.icp, t.min_information_ratio)
+        return _Rival(c.pose.copy(), se2.between(self._last_pose, c.pose), r, rank, shape)
+
+    def _revise_previous(self, rival: _Rival) -> None:
+        """Move the previous scan to its runner-up pose (the branch state is already set)."""
+        if rival.keyframe is not None:
+            kf = rival.keyframe
+            odometry = se2.between(self.graph.poses[kf - 1], rival.pose)
+            self.graph.replace_last_odometry(odometry, rival.shape)
+            self._version += 1
+            self._last_pose = self.graph.poses[kf].copy()
+        else:
+            t_scan, kf, _ = self._track[-1]
+            self._track[-1] = (t_scan, kf, se2.between(self.graph.poses[kf], rival.pose))
+
     def _match(self, points: FloatArray, prediction: FloatArray) -> _Match:
         t = self.config.tracking
         target, frame = self._target_and_frame()
@@ -357,6 +466,7 @@ class Slam2D:
             slid = False
             for guess in self._hypotheses(prediction, frame):
                 m = self._refine(points, target, guess, frame, fallback=False)
+                self._candidates.append(m)
                 if best is None or self._rank(m, prediction) > self._rank(best, prediction):
                     best = m
                 if best.inlier_ratio >= t.good_match_ratio and best.icp.success and not slid:
@@ -373,6 +483,7 @@ class Slam2D:
         if t.fallback == "never" and best is not None:
             return best
         alt = self._correlative(points, prediction, target, frame)
+        self._candidates.append(alt)
         if best is None or (
             self._rank(alt, prediction) > self._rank(best, prediction) + t.fallback_margin
         ):
@@ -581,14 +692,22 @@ class Slam2D:
         return closed
 
     def _rebuild_local_map(self) -> None:
+        self._local = self._build_local_map()
+
+    def _build_local_map(self, moved: dict[int, FloatArray] | None = None) -> TargetCloud:
+        """The local map at the current keyframe poses (``moved``: other poses for some)."""
         t = self.config.tracking
         first = max(0, len(self.keyframes) - t.local_map_keyframes)
         poses = self.graph.poses
+        moved = moved or {}
         ids = set(range(first, len(self.keyframes)))
         ids.update(self._loop_submap_ids(first))
-        parts = [se2.transform_points(poses[i], self.keyframes[i].points) for i in sorted(ids)]
+        parts = [
+            se2.transform_points(moved.get(i, poses[i]), self.keyframes[i].points)
+            for i in sorted(ids)
+        ]
         pts = voxel_downsample(np.vstack(parts), t.local_map_voxel_m)
-        self._local = TargetCloud(pts, t.icp.normal_neighbours)
+        return TargetCloud(pts, t.icp.normal_neighbours)
 
     def _loop_submap_ids(self, first: int) -> list[int]:
         """Old keyframes that loop closures tie to the local window (keyframes ``first`` on):

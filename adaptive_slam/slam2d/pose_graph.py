@@ -61,6 +61,8 @@ class PoseGraph2D:
         self.n_pruned = 0
         self._loop_pending = False
         self._n_read = 0
+        self._pending_odometry: int | None = None  # position of the newest odometry factor
+        self._last_odometry_index: int | None = None  # its iSAM2 factor index
 
     def __len__(self) -> int:
         return len(self._estimate)
@@ -88,18 +90,44 @@ class PoseGraph2D:
             self._graph.add(gtsam.PriorFactorPose2(_key(0), gtsam.Pose2(*initial), prior))
         else:
             assert odometry is not None
-            noise: gtsam.noiseModel.Base = self._odom_noise
-            if translation_shape is not None:
-                c = self.config
-                info = np.zeros((3, 3))
-                info[:2, :2] = np.asarray(translation_shape) / c.odom_sigma_xy_m**2
-                info[2, 2] = 1.0 / c.odom_sigma_theta_rad**2
-                noise = gtsam.noiseModel.Gaussian.Information(info)
-            self._graph.add(
-                gtsam.BetweenFactorPose2(_key(i - 1), _key(i), gtsam.Pose2(*odometry), noise)
-            )
+            self._pending_odometry = self._graph.size()
+            self._graph.add(self._odometry_factor(i, odometry, translation_shape))
         self._estimate = np.vstack([self._estimate, np.asarray(initial, dtype=float)[None]])
         return i
+
+    def _odometry_factor(
+        self, i: int, odometry: FloatArray, translation_shape: FloatArray | None
+    ) -> gtsam.BetweenFactorPose2:
+        noise: gtsam.noiseModel.Base = self._odom_noise
+        if translation_shape is not None:
+            c = self.config
+            info = np.zeros((3, 3))
+            info[:2, :2] = np.asarray(translation_shape) / c.odom_sigma_xy_m**2
+            info[2, 2] = 1.0 / c.odom_sigma_theta_rad**2
+            noise = gtsam.noiseModel.Gaussian.Information(info)
+        return gtsam.BetweenFactorPose2(_key(i - 1), _key(i), gtsam.Pose2(*odometry), noise)
+
+    def replace_last_odometry(
+        self, odometry: FloatArray, translation_shape: FloatArray | None = None
+    ) -> FloatArray:
+        """Replace the odometry edge of the newest node — a leaf: no loop edge may touch it —
+        by ``odometry`` (its pose in the previous node's frame), move the node there and return
+        all poses. This is how tracking revises its last keyframe when the next scan shows that
+        a rival pose explains both scans better."""
+        i = len(self._estimate) - 1
+        if i < 1 or self._last_odometry_index is None or self._pending_odometry is not None:
+            raise ValueError("the newest node has no optimised odometry edge to replace")
+        if any(j == i or k == i for j, k, _ in self.loops):
+            raise ValueError(f"node {i} has a loop edge; it is not a leaf of the chain")
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(self._odometry_factor(i, odometry, translation_shape))
+        update = self._isam.update(graph, gtsam.Values(), [self._last_odometry_index])
+        self._last_odometry_index = int(list(update.getNewFactorsIndices())[0])
+        for _ in range(3):  # the node moves by up to metres: relinearise until it settles
+            self._isam.update()
+        p = self._isam.calculateEstimate().atPose2(_key(i))
+        self._estimate[i] = (p.x(), p.y(), p.theta())
+        return self._estimate
 
     def add_loop(self, i: int, j: int, relative: FloatArray) -> None:
         """Constrain node j's pose in node i's frame to ``relative`` [x, y, θ]."""
@@ -122,6 +150,9 @@ class PoseGraph2D:
         for k, position in enumerate(self._pending_loops):
             self._loop_factor_index[first_loop + k] = int(indices[position])
         self._pending_loops = []
+        if self._pending_odometry is not None:
+            self._last_odometry_index = int(indices[self._pending_odometry])
+            self._pending_odometry = None
         for _ in range(extra_iterations):
             self._isam.update()
         self._graph = gtsam.NonlinearFactorGraph()

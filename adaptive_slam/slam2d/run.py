@@ -91,6 +91,7 @@ def run_slam2d(
         "n_fallbacks": c["n_fallbacks"],
         "n_loop_attempts": c["n_loop_attempts"],
         "n_loop_closures": c["n_loop_closures"],
+        "n_revisions": c["n_revisions"],
         "seconds_total": seconds,
         "scans_per_second": len(log) / seconds if seconds > 0 else float("inf"),
         "path_length_m": trajectory.path_length_m,
