@@ -439,3 +439,27 @@ def test_slam2d_relations_file_on_a_shifted_clock(
     assert metrics["relations_trans_mean_m"] < 0.02  # measured: 2.1 mm
     assert main(argv[:-1] + ["--out", str(tmp_path / "unshifted")]) != 0
     assert "relations span [1000.000000, 1040.000000] s" in capsys.readouterr().err
+
+
+def test_relations_match_the_scans_clock_where_the_time_base_is_indices() -> None:
+    # two scans share a timestamp (as in several real logs), so the trajectory is timed by scan
+    # index; a relations file is still matched on the scans' own times, except at the two scans
+    # whose shared stamp would make the look-up ambiguous
+    from dataclasses import replace
+
+    from adaptive_slam.cli import load_log
+    from adaptive_slam.datasets import Relations, ScanLog
+    from adaptive_slam.geometry import se2
+    from adaptive_slam.slam2d.run import run_slam2d
+
+    scans = load_log("sim:room").scans[:40]
+    scans[21] = replace(scans[21], timestamp=scans[20].timestamp)
+    times = np.array([scan.timestamp for scan in scans])
+    poses = np.array([scan.logged_pose for scan in scans])
+    i1 = np.arange(0, 39)
+    relations = Relations(times[i1], times[i1 + 1], se2.between_many(poses[i1], poses[i1 + 1]))
+    run = run_slam2d(ScanLog(scans, Path("sim:room")), Slam2DConfig(), relations=relations)
+    np.testing.assert_array_equal(run.trajectory.timestamps, np.arange(40.0))  # index time base
+    # relations 19→20, 20→21 and 21→22 touch the shared stamp
+    assert run.metrics["relations_n_relations"] == 36 and run.metrics["relations_n_unmatched"] == 3
+    assert run.metrics["relations_trans_mean_m"] < 0.02
