@@ -26,9 +26,9 @@ import numpy as np
 
 from adaptive_slam.cli import main as cli_main
 from adaptive_slam.datasets import read_relations, read_scan_log
-from adaptive_slam.datasets.log import scan_times
+from adaptive_slam.datasets.log import on_scan_clock, scan_times
 from adaptive_slam.errors import AdaptiveSlamError
-from adaptive_slam.geometry.trajectory import Trajectory2D, read_trajectory
+from adaptive_slam.geometry.trajectory import read_trajectory
 from adaptive_slam.metrics import relations_metric
 from adaptive_slam.paths import carmen_logs, data_path
 
@@ -56,22 +56,20 @@ def _published(log: Path, runs: list[tuple[str, Path]]) -> list[str]:
     relations = read_relations(rel_path)
     scans = read_scan_log(log).scans
     base = scan_times(scans)  # the time base of trajectory.tum (indices where times go back)
-    stamps = np.array([scan.timestamp for scan in scans])
-    logged = [i for i, scan in enumerate(scans) if scan.logged_pose is not None]
-    reference = (base[logged], np.array([scans[i].logged_pose for i in logged]))
+    logged = [scan for scan in scans if scan.logged_pose is not None]
     rows = []
     for label, out in [("reference (the log's poses)", None), *runs]:
         if out is None:
-            times, poses = reference
+            trajectory = on_scan_clock(logged, np.array([s.logged_pose for s in logged]))
         elif (out / "trajectory.tum").exists():
             est = read_trajectory(out / "trajectory.tum")
-            times, poses = est.timestamps, est.poses
+            idx = np.searchsorted(base, est.timestamps).clip(0, len(base) - 1)
+            trajectory = on_scan_clock([scans[i] for i in idx], est.poses)
         else:
             continue
-        idx = np.searchsorted(base, times).clip(0, len(base) - 1)
         try:
             r = relations_metric(
-                Trajectory2D(stamps[idx], poses),
+                trajectory,
                 relations.t1 - offset,
                 relations.t2 - offset,
                 relations.delta,

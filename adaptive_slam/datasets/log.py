@@ -72,6 +72,16 @@ def scan_times(scans: list[LaserScan]) -> NDArray[np.float64]:
     return np.array([scan.index for scan in scans], dtype=float)
 
 
+def on_scan_clock(scans: list[LaserScan], poses: NDArray[np.float64]) -> Trajectory2D:
+    """``poses`` (one per scan) on the scans' own timestamps, whatever :func:`scan_times` chose,
+    without the scans whose timestamp is not finite or is shared with another scan (a look-up
+    by time would be ambiguous there): what a relations file recorded on the log's clock needs."""
+    times = np.array([scan.timestamp for scan in scans], dtype=float)
+    _, inverse, counts = np.unique(times, return_inverse=True, return_counts=True)
+    keep = np.isfinite(times) & (counts[inverse] == 1)
+    return Trajectory2D(times[keep], np.asarray(poses, dtype=float)[keep])
+
+
 def _trajectory(scans: list[LaserScan], attribute: str) -> Trajectory2D | None:
     chosen: list[tuple[LaserScan, NDArray[np.float64]]] = []
     for scan in scans:

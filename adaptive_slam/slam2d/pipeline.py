@@ -389,7 +389,7 @@ class Slam2D:
         rebuilds the local map. Returns the match, the prediction it ranked against, and
         whether the previous scan was revised."""
         t = self.config.tracking
-        speeds = list(self._speeds)
+        speeds = list(self._speeds) if rival is not None else []  # branch B starts from these
         match, rank = self._track_branch(points, prediction)
         candidates = self._candidates
         revised = False

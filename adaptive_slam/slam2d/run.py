@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 
 from adaptive_slam.atomic import atomic_path, write_json
-from adaptive_slam.datasets import LaserScan, Relations, ScanLog
-from adaptive_slam.datasets.log import scan_times
+from adaptive_slam.datasets import Relations, ScanLog
+from adaptive_slam.datasets.log import on_scan_clock, scan_times
 from adaptive_slam.geometry import se2
 from adaptive_slam.geometry.trajectory import Trajectory2D, write_tum
 from adaptive_slam.metrics import ate, relations_from_trajectory, relations_metric, rpe
@@ -102,7 +102,7 @@ def run_slam2d(
         metrics.update(_loop_fields(slam, by_scan, reference))
     if relations is not None:
         rel = relations_metric(
-            _on_scan_clock(processed, trajectory),
+            on_scan_clock(processed, trajectory.poses),
             relations.t1 - relations_time_offset_s,
             relations.t2 - relations_time_offset_s,
             relations.delta,
@@ -114,15 +114,6 @@ def run_slam2d(
         rel = relations_metric(trajectory, derived.t1, derived.t2, derived.delta)
         metrics.update(_relations_fields(rel.to_dict(), "reference, consecutive scans"))
     return Slam2DRun(slam, trajectory, metrics)
-
-
-def _on_scan_clock(scans: list[LaserScan], trajectory: Trajectory2D) -> Trajectory2D:
-    """The trajectory on its scans' timestamps, without the scans whose timestamp is not finite
-    or is shared with another scan (a look-up by time would be ambiguous there)."""
-    times = np.array([scan.timestamp for scan in scans], dtype=float)
-    _, inverse, counts = np.unique(times, return_inverse=True, return_counts=True)
-    keep = np.isfinite(times) & (counts[inverse] == 1)
-    return Trajectory2D(times[keep], trajectory.poses[keep])
 
 
 def _trajectory_metrics(reference: Trajectory2D, estimate: Trajectory2D) -> dict[str, float]:
