@@ -67,6 +67,11 @@ slam:
     revision_margin: 0.15    # ... a runner-up ranks within this of the chosen pose
     rival_min_m: 0.3         # ... and lies more than this
     rival_min_rad: 0.05      # ... or this from it
+    correlative_peaks: 1     # distinct peaks of the correlative search refined and ranked
+    correlative_peak_ratio: 0.9  # ... each scoring at least this share of the best
+    free_space_weight: 0.0   # rank less this times the share of points in seen-through space
+    free_space_margin_m: 0.3 # ... a point this much short of a keyframe's beam is seen through
+    free_space_min_range_m: 1.0  # ... points nearer the sensor are not tested (people, doors)
   map_filter:
     d_min_m: 0.1
     outlier_radius_m: 0.25

@@ -565,3 +565,46 @@ def test_correlative_search_equals_brute_force_over_the_window() -> None:
         for dy in steps
     )
     assert result.score == pytest.approx(best, abs=1e-6)
+
+
+def periodic_corridor(period: float = 1.0) -> FloatArray:
+    """Two walls 1 m either side of the x axis, the upper one with a 0.4 m door every
+    ``period`` metres: a corridor that fits as well a period ahead or behind."""
+    xs = np.arange(-10.0, 10.0, 0.05)
+    walls = np.vstack([np.c_[xs, np.ones_like(xs)], np.c_[xs, -np.ones_like(xs)]])
+    door = (np.abs(np.mod(walls[:, 0], period) - 0.5 * period) < 0.2) & (walls[:, 1] > 0)
+    return walls[~door]
+
+
+def test_correlative_exclusion_returns_the_next_distinct_peak() -> None:
+    target = periodic_corridor(2.0)
+    source = target[np.abs(target[:, 0]) < 4.0]
+    opts = CorrelativeOptions(window_xy_m=2.5, prior_sigma_xy_m=None, prior_sigma_theta_rad=None)
+    found: list[FloatArray] = []
+    for _ in range(3):
+        r = correlative_match(source, target, np.zeros(3), opts, exclude=found or None)
+        assert r.score == pytest.approx(1.0, abs=1e-6)
+        found.append(r.transform)
+    # the three equal fits, the true one and a period either side, each found once
+    xs = sorted(round(float(x[0]), 6) for x in found)
+    assert xs == [-2.0, 0.0, 2.0]
+    np.testing.assert_allclose(np.array(found)[:, 1:], 0.0, atol=1e-9)
+    # a fourth search finds only worse poses, at least the exclusion radius from all three
+    fourth = correlative_match(source, target, np.zeros(3), opts, exclude=found)
+    assert fourth.score < 0.99
+    gaps = [
+        np.hypot(*(fourth.transform[:2] - f[:2])) >= 0.5 or abs(fourth.transform[2] - f[2]) >= 0.1
+        for f in found
+    ]
+    assert all(gaps)
+    # with the whole window excluded nothing is left: the initial guess with score 0
+    none = correlative_match(
+        source,
+        target,
+        np.zeros(3),
+        opts,
+        exclude=[np.zeros(3)],
+        exclude_xy_m=5.0,
+        exclude_theta_rad=4.0,
+    )
+    assert none.score == 0.0 and np.array_equal(none.transform, np.zeros(3))

@@ -475,7 +475,7 @@ def test_a_good_match_that_slid_far_from_its_guess_is_ranked_against_the_others(
         monkeypatch.setattr(slam, "_target_and_frame", lambda: (None, np.zeros(3)))
         monkeypatch.setattr(slam, "_hypotheses", lambda prediction, frame: guesses)
         monkeypatch.setattr(slam, "_refine", lambda *a, **k: results[next(calls)])
-        monkeypatch.setattr(slam, "_correlative", lambda *a, **k: corr)
+        monkeypatch.setattr(slam, "_correlative", lambda *a, **k: [corr])
         return slam._match(np.zeros((5, 2)), np.array([1.0, 0.0, 0.0])), slam
 
     chosen, slam = run(Slam2DConfig())
@@ -485,6 +485,33 @@ def test_a_good_match_that_slid_far_from_its_guess_is_ranked_against_the_others(
     assert with_tracking(scan2scan, slide_check=True).tracking.slide_check_enabled
     unchecked, slam = run(with_tracking(Slam2DConfig(), slide_check=False))
     assert unchecked is results[0] and slam.counters["n_slides"] == 0
+
+
+def test_correlative_peaks_refine_each_distinct_fit_of_a_repeating_corridor() -> None:
+    # a corridor with a door every metre fits a metre ahead and behind as well as in place: with
+    # correlative_peaks=3 the search returns all three, each refined by ICP, for the ranking to
+    # choose from; by default only the best
+    from adaptive_slam.icp2d.target import TargetCloud
+
+    xs = np.arange(-10.0, 10.0, 0.05)
+    walls = np.vstack([np.c_[xs, np.ones_like(xs)], np.c_[xs, -np.ones_like(xs)]])
+    door = (np.abs(np.mod(walls[:, 0], 1.0) - 0.5) < 0.2) & (walls[:, 1] > 0)
+    ys = np.arange(1.0, 1.5, 0.05)
+    jambs = [
+        np.c_[np.full_like(ys, c + side), ys] for c in np.arange(-9.5, 10.0) for side in (-0.2, 0.2)
+    ]
+    corridor = np.vstack([walls[~door], *jambs])  # the jambs make the along-axis observable
+    scan = corridor[np.abs(corridor[:, 0]) < 4.0]
+    target = TargetCloud(corridor, 5)
+    slam = Slam2D(with_tracking(Slam2DConfig(), correlative_peaks=3))
+    peaks = slam._correlative(scan, np.zeros(3), target, np.zeros(3))
+    assert sorted(round(float(m.pose[0]), 2) for m in peaks) == [-1.0, 0.0, 1.0]
+    assert all(m.fallback and m.inlier_ratio > 0.99 and m.icp.success for m in peaks)
+    np.testing.assert_allclose([m.pose[1:] for m in peaks], 0.0, atol=1e-3)
+    assert len(Slam2D()._correlative(scan, np.zeros(3), target, np.zeros(3))) == 1
+    # a peak must score correlative_peak_ratio of the best: at 1.01 none qualifies
+    strict = Slam2D(with_tracking(Slam2DConfig(), correlative_peaks=3, correlative_peak_ratio=1.01))
+    assert len(strict._correlative(scan, np.zeros(3), target, np.zeros(3))) == 1
 
 
 def _committed_off_by(

@@ -171,12 +171,19 @@ def correlative_match(
     initial: ArrayLike | None = None,
     options: CorrelativeOptions | None = None,
     min_score: float | None = None,
+    exclude: ArrayLike | None = None,
+    exclude_xy_m: float = 0.5,
+    exclude_theta_rad: float = 0.1,
 ) -> CorrelativeResult:
     """Search the window around ``initial`` for the pose that best lays ``source`` (N, 2) onto
     ``target`` (M, 2, or a prebuilt :class:`LikelihoodGrid` that covers the window); returns a
     :class:`CorrelativeResult` whose score is the mean fine likelihood of the source points.
     With ``min_score``, the search stops as soon as no candidate can reach it (then the result is
-    the initial guess with score 0).
+    the initial guess with score 0). ``exclude`` (K, 3): poses whose neighbourhood — within
+    ``exclude_xy_m`` in translation and ``exclude_theta_rad`` in rotation — is left out, so that
+    calling again with the results found so far returns the next-best distinct peak (a corridor
+    that fits a metre behind as well as a metre ahead); the initial guess with score 0 when nothing
+    is left.
     """
     start = time.perf_counter()
     opts = options or CorrelativeOptions()
@@ -233,6 +240,12 @@ def correlative_match(
     best_score, best = -1.0, (0, 0, 0)
     n_eval = 0
     floor = -1.0 if min_score is None else float(min_score)
+    # excluded neighbourhoods as (rotation index range, x and y offset ranges in cells)
+    excluded = []
+    for e in np.asarray(np.zeros((0, 3)) if exclude is None else exclude, float).reshape(-1, 3):
+        dth = (e[2] - x0[2] + np.pi) % (2 * np.pi) - np.pi
+        excluded.append((dth, (e[0] - x0[0]) / res, (e[1] - x0[1]) / res))
+    r_cells, r_rot = exclude_xy_m / res, exclude_theta_rad
     # refine coarse candidates in batches of descending bound, until the next bound cannot beat
     # the best fine score (or the caller's minimum score)
     first, head_only = 0, len(order) < len(flat_scores)
@@ -260,6 +273,14 @@ def correlative_match(
         cand_xy = (offs[ti][:, None, :] + block[None, :, :]) * res
         vals = vals * rot_w[ri][:, None]
         vals = vals * _prior(np.hypot(cand_xy[..., 0], cand_xy[..., 1]), opts.prior_sigma_xy_m)
+        if excluded:
+            cand_cells = offs[ti][:, None, :] + block[None, :, :]  # (B, f², 2)
+            rot = (thetas[ri] - x0[2])[:, None]
+            for dth, ex, ey in excluded:
+                near = (np.abs(rot - dth) < r_rot) & (
+                    np.hypot(cand_cells[..., 0] - ex, cand_cells[..., 1] - ey) < r_cells
+                )
+                vals = np.where(near, -1.0, vals)
         n_eval += vals.size
         b, j = np.unravel_index(int(np.argmax(vals)), vals.shape)
         if vals[b, j] > best_score:

@@ -105,6 +105,11 @@ class TrackingConfig:
     revision_margin: float = 0.15
     rival_min_m: float = 0.3
     rival_min_rad: float = 0.05
+    correlative_peaks: int = 1
+    correlative_peak_ratio: float = 0.9
+    free_space_weight: float = 0.0
+    free_space_margin_m: float = 0.3
+    free_space_min_range_m: float = 1.0
 
     @property
     def good_match_ratio(self) -> float:

@@ -39,6 +39,7 @@ from adaptive_slam.slam2d.filters import (
     voxel_downsample,
 )
 from adaptive_slam.slam2d.pose_graph import PoseGraph2D
+from adaptive_slam.slam2d.visibility import RangeView, seen_through_any
 
 FloatArray = NDArray[np.float64]
 
@@ -53,11 +54,13 @@ PARAM_SPACE: tuple[ParamSpec, ...] = (
 
 @dataclass
 class Keyframe:
-    """A scan kept for the map: its filtered points (K, 2) in its own sensor frame."""
+    """A scan kept for the map: its filtered points (K, 2) in its own sensor frame, and their
+    range image (``view``, for the free-space test)."""
 
     points: FloatArray
     scan_index: int
     timestamp: float
+    view: RangeView
 
 
 @dataclass
@@ -66,6 +69,7 @@ class _Match:
     icp: RegistrationResult
     inlier_ratio: float
     fallback: bool
+    conflict_ratio: float = 0.0  # share of points in the local map's seen-through space
 
 
 @dataclass
@@ -145,6 +149,7 @@ class Slam2D:
         self._last_odom: FloatArray | None = None
         self._prev_points: TargetCloud | None = None
         self._local: TargetCloud | None = None
+        self._local_views: list[tuple[FloatArray, RangeView]] = []  # the local map's keyframes
         self._map_cache: tuple[int, FloatArray] | None = None
         self._version = 0
         self._since_loop_attempt = 0
@@ -395,7 +400,7 @@ class Slam2D:
         revised = False
         if rival is not None:
             self.counters["n_revision_checks"] += 1
-            saved = (self._last_pose, self._motion, self._local, self._speeds)
+            saved = (self._last_pose, self._motion, self._local, self._local_views, self._speeds)
             counters = dict(self.counters)
             delta = (
                 se2.between(self._last_pose, prediction)
@@ -404,7 +409,7 @@ class Slam2D:
             )
             self._last_pose, self._motion, self._speeds = rival.pose, rival.motion, speeds
             if rival.keyframe is not None:
-                self._local = self._build_local_map({rival.keyframe: rival.pose})
+                self._local, self._local_views = self._build_local_map({rival.keyframe: rival.pose})
             prediction_b = se2.compose(rival.pose, delta)
             match_b, rank_b = self._track_branch(points, prediction_b)
             self.counters.update(counters)  # the searches of the branch not taken are not counted
@@ -414,7 +419,9 @@ class Slam2D:
                 match, prediction, revised = match_b, prediction_b, True
                 candidates = self._candidates
             else:
-                self._last_pose, self._motion, self._local, self._speeds = saved
+                (self._last_pose, self._motion, self._local, self._local_views, self._speeds) = (
+                    saved
+                )
         if t.revise_previous and t.mode == "scan2map":
             self._rival_candidate = self._runner_up(match, rank, prediction, candidates)
         return match, prediction, revised
@@ -482,8 +489,9 @@ class Slam2D:
             self.counters["n_slides" if slid else "n_poor_matches"] += 1
         if t.fallback == "never" and best is not None:
             return best
-        alt = self._correlative(points, prediction, target, frame)
-        self._candidates.append(alt)
+        peaks = self._correlative(points, prediction, target, frame)
+        self._candidates += peaks
+        alt = max(peaks, key=lambda m: self._rank(m, prediction))  # the first on ties
         if best is None or (
             self._rank(alt, prediction) > self._rank(best, prediction) + t.fallback_margin
         ):
@@ -492,23 +500,27 @@ class Slam2D:
         return best
 
     def _rank(self, match: _Match, prediction: FloatArray) -> float:
-        """How a candidate match compares with the others: its inlier ratio, less
+        """How a candidate match compares with the others: its inlier ratio (less
+        ``free_space_weight`` times its share of points in seen-through space), less
         ``prior_weight_per_m`` (``odometry_prior_weight_per_m`` with ``use_odometry``) per metre
         of distance from the prediction (rotation counted at
         ``prior_m_per_rad``), so that between near-equal fits the one the motion agrees with
         wins."""
         t = self.config.tracking
         weight = t.odometry_prior_weight_per_m if self._odometry_predicted else t.prior_weight_per_m
+        score = match.inlier_ratio - t.free_space_weight * match.conflict_ratio
         if weight is None:
-            return match.inlier_ratio
+            return score
         d = se2.between(prediction, match.pose)
         dist = float(np.hypot(d[0], d[1])) + t.prior_m_per_rad * abs(float(d[2]))
-        return match.inlier_ratio - weight * dist
+        return score - weight * dist
 
     def _correlative(
         self, points: FloatArray, prediction: FloatArray, target: TargetCloud, frame: FloatArray
-    ) -> _Match:
-        """The correlative search around the prediction, refined by ICP."""
+    ) -> list[_Match]:
+        """The correlative search around the prediction, refined by ICP: its best pose and, with
+        ``correlative_peaks`` > 1, the next-best distinct peaks (more than 0.5 m or 0.1 rad from
+        those found, scoring at least ``correlative_peak_ratio`` of the best), each refined."""
         t = self.config.tracking
         self.counters["n_fallbacks"] += 1
         # the window spans both "no motion" and the prediction: centred half-way, grown by half the
@@ -525,7 +537,14 @@ class Slam2D:
             src = points
         grid = self._grid_for(target, centre, src, opts)
         coarse = correlative_match(src, grid, centre, opts)
-        return self._refine(points, target, coarse.transform, frame, fallback=True)
+        found = [coarse.transform]
+        for _ in range(t.correlative_peaks - 1):
+            floor = t.correlative_peak_ratio * coarse.score
+            peak = correlative_match(src, grid, centre, opts, min_score=floor, exclude=found)
+            if peak.score < floor or peak.score <= 0:
+                break
+            found.append(peak.transform)
+        return [self._refine(points, target, x, frame, fallback=True) for x in found]
 
     def _resolve_degeneracy(self, points: FloatArray, match: _Match) -> _Match:
         """Motion prior along a direction the scan cannot observe (``drive_or_turn``).
@@ -646,8 +665,17 @@ class Slam2D:
         t = self.config.tracking
         icp = register(points, target, initial, variant=t.variant, options=options or t.icp)
         dist, _ = target.nearest(se2.transform_points(icp.transform, points))
-        ratio = float(np.mean(dist <= t.inlier_distance_m))
-        return _Match(se2.compose(frame, icp.transform), icp, ratio, fallback)
+        hit = dist <= t.inlier_distance_m
+        pose = se2.compose(frame, icp.transform)
+        conflict = 0.0
+        if t.free_space_weight and target is self._local and self._local_views:
+            # points near the sensor are mostly people and doors (FHW: 98 of 180 beams under 1 m
+            # for two scans); there they lie in every keyframe's free space at the true pose
+            far = ~hit & (np.einsum("ij,ij->i", points, points) >= t.free_space_min_range_m**2)
+            world = se2.transform_points(pose, points[far])
+            seen = seen_through_any(world, self._local_views, t.free_space_margin_m)
+            conflict = float(np.count_nonzero(seen)) / len(points)
+        return _Match(pose, icp, float(np.mean(hit)), fallback, conflict)
 
     def _grid_for(
         self, target: TargetCloud, centre: FloatArray, src: FloatArray, opts: CorrelativeOptions
@@ -673,7 +701,9 @@ class Slam2D:
         """Add a keyframe (and pose-graph node) at ``pose``; try a loop closure (``loop``: the
         controller's decision, ``None``: the built-in schedule). Returns whether one was closed."""
         odometry = None if not self.keyframes else se2.between(self.graph.poses[-1], pose)
-        self.keyframes.append(Keyframe(points, scan.index, scan.timestamp))
+        self.keyframes.append(
+            Keyframe(points, scan.index, scan.timestamp, RangeView.from_points(points))
+        )
         kf = self.graph.add_node(pose, odometry, self._last_shape if odometry is not None else None)
         self._track.append((scan.timestamp, kf, np.zeros(3)))
         lc = self.config.loop_closure
@@ -692,22 +722,24 @@ class Slam2D:
         return closed
 
     def _rebuild_local_map(self) -> None:
-        self._local = self._build_local_map()
+        self._local, self._local_views = self._build_local_map()
 
-    def _build_local_map(self, moved: dict[int, FloatArray] | None = None) -> TargetCloud:
-        """The local map at the current keyframe poses (``moved``: other poses for some)."""
+    def _build_local_map(
+        self, moved: dict[int, FloatArray] | None = None
+    ) -> tuple[TargetCloud, list[tuple[FloatArray, RangeView]]]:
+        """The local map at the current keyframe poses (``moved``: other poses for some), and its
+        keyframes' sensor poses and range images."""
         t = self.config.tracking
         first = max(0, len(self.keyframes) - t.local_map_keyframes)
         poses = self.graph.poses
         moved = moved or {}
         ids = set(range(first, len(self.keyframes)))
         ids.update(self._loop_submap_ids(first))
-        parts = [
-            se2.transform_points(moved.get(i, poses[i]), self.keyframes[i].points)
-            for i in sorted(ids)
-        ]
+        at = {i: moved.get(i, poses[i]) for i in sorted(ids)}
+        parts = [se2.transform_points(p, self.keyframes[i].points) for i, p in at.items()]
         pts = voxel_downsample(np.vstack(parts), t.local_map_voxel_m)
-        return TargetCloud(pts, t.icp.normal_neighbours)
+        views = [(p, self.keyframes[i].view) for i, p in at.items()]
+        return TargetCloud(pts, t.icp.normal_neighbours), views
 
     def _loop_submap_ids(self, first: int) -> list[int]:
         """Old keyframes that loop closures tie to the local window (keyframes ``first`` on):
