@@ -509,9 +509,12 @@ def test_correlative_peaks_refine_each_distinct_fit_of_a_repeating_corridor() ->
     assert all(m.fallback and m.inlier_ratio > 0.99 and m.icp.success for m in peaks)
     np.testing.assert_allclose([m.pose[1:] for m in peaks], 0.0, atol=1e-3)
     assert len(Slam2D()._correlative(scan, np.zeros(3), target, np.zeros(3))) == 1
-    # a peak must score correlative_peak_ratio of the best: at 1.01 none qualifies
-    strict = Slam2D(with_tracking(Slam2DConfig(), correlative_peaks=3, correlative_peak_ratio=1.01))
-    assert len(strict._correlative(scan, np.zeros(3), target, np.zeros(3))) == 1
+    # nonsense values are refused with the key's name
+    for bad in ({"correlative_peaks": 0}, {"correlative_peak_ratio": 1.5}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            TrackingConfig(**bad)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="free_space_weight"):
+        TrackingConfig(free_space_weight=-1.0)
 
 
 def _committed_off_by(

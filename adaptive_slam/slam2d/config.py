@@ -7,6 +7,7 @@ from typing import Literal
 
 import numpy as np
 
+from adaptive_slam.errors import ConfigError
 from adaptive_slam.icp2d.correlative import CorrelativeOptions
 from adaptive_slam.icp2d.matchers import IcpOptions
 from adaptive_slam.slam2d.filters import MapFilterConfig, ScanFilterConfig
@@ -58,6 +59,14 @@ class TrackingConfig:
     keyframe moved, the motion from it), and the branch whose two ranks sum higher is kept.
     Taking the runner-up replaces the previous keyframe's odometry edge. A scan whose keyframe
     closed a loop is never revised.
+
+    For ambiguous scans (both off by default; BENCHMARKS.md §3, session 8): the correlative
+    search refines its ``correlative_peaks`` best distinct peaks (each more than 0.5 m or 0.1 rad
+    from the others and scoring at least ``correlative_peak_ratio`` of the best) instead of one.
+    In scan-to-map, ``free_space_weight`` lowers a candidate's rank by that weight times the share
+    of its points lying where a local-map keyframe saw through: more than ``free_space_margin_m``
+    short of that keyframe's beam in the same direction, for points at least
+    ``free_space_min_range_m`` from the sensor (nearer ones are mostly people and doors).
     """
 
     variant: str = "gn_p2pl"
@@ -110,6 +119,20 @@ class TrackingConfig:
     free_space_weight: float = 0.0
     free_space_margin_m: float = 0.3
     free_space_min_range_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.correlative_peaks < 1:
+            raise ConfigError(
+                f"slam.tracking.correlative_peaks must be >= 1, got {self.correlative_peaks}"
+            )
+        if not 0.0 < self.correlative_peak_ratio <= 1.0:
+            raise ConfigError(
+                "slam.tracking.correlative_peak_ratio must be in (0, 1], got "
+                f"{self.correlative_peak_ratio}"
+            )
+        for name in ("free_space_weight", "free_space_margin_m", "free_space_min_range_m"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"slam.tracking.{name} must be >= 0, got {getattr(self, name)}")
 
     @property
     def good_match_ratio(self) -> float:
