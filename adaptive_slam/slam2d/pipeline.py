@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -54,13 +55,16 @@ PARAM_SPACE: tuple[ParamSpec, ...] = (
 
 @dataclass
 class Keyframe:
-    """A scan kept for the map: its filtered points (K, 2) in its own sensor frame, and their
-    range image (``view``, for the free-space test)."""
+    """A scan kept for the map: its filtered points (K, 2) in its own sensor frame, and (made
+    on first use, by the free-space test only) their range image ``view``."""
 
     points: FloatArray
     scan_index: int
     timestamp: float
-    view: RangeView
+
+    @cached_property
+    def view(self) -> RangeView:
+        return RangeView.from_points(self.points)
 
 
 @dataclass
@@ -149,7 +153,8 @@ class Slam2D:
         self._last_odom: FloatArray | None = None
         self._prev_points: TargetCloud | None = None
         self._local: TargetCloud | None = None
-        self._local_views: list[tuple[FloatArray, RangeView]] = []  # the local map's keyframes
+        # the local map's keyframes as (pose, range image), with free_space_weight only
+        self._local_views: list[tuple[FloatArray, RangeView]] = []
         self._map_cache: tuple[int, FloatArray] | None = None
         self._version = 0
         self._since_loop_attempt = 0
@@ -668,7 +673,7 @@ class Slam2D:
         hit = dist <= t.inlier_distance_m
         pose = se2.compose(frame, icp.transform)
         conflict = 0.0
-        if t.free_space_weight and target is self._local and self._local_views:
+        if target is self._local and self._local_views:
             # points near the sensor are mostly people and doors (FHW: 98 of 180 beams under 1 m
             # for two scans); there they lie in every keyframe's free space at the true pose
             far = ~hit & (np.einsum("ij,ij->i", points, points) >= t.free_space_min_range_m**2)
@@ -701,9 +706,7 @@ class Slam2D:
         """Add a keyframe (and pose-graph node) at ``pose``; try a loop closure (``loop``: the
         controller's decision, ``None``: the built-in schedule). Returns whether one was closed."""
         odometry = None if not self.keyframes else se2.between(self.graph.poses[-1], pose)
-        self.keyframes.append(
-            Keyframe(points, scan.index, scan.timestamp, RangeView.from_points(points))
-        )
+        self.keyframes.append(Keyframe(points, scan.index, scan.timestamp))
         kf = self.graph.add_node(pose, odometry, self._last_shape if odometry is not None else None)
         self._track.append((scan.timestamp, kf, np.zeros(3)))
         lc = self.config.loop_closure
@@ -738,7 +741,8 @@ class Slam2D:
         at = {i: moved.get(i, poses[i]) for i in sorted(ids)}
         parts = [se2.transform_points(p, self.keyframes[i].points) for i, p in at.items()]
         pts = voxel_downsample(np.vstack(parts), t.local_map_voxel_m)
-        views = [(p, self.keyframes[i].view) for i, p in at.items()]
+        # the range images only where the free-space test will read them
+        views = [(p, self.keyframes[i].view) for i, p in at.items()] if t.free_space_weight else []
         return TargetCloud(pts, t.icp.normal_neighbours), views
 
     def _loop_submap_ids(self, first: int) -> list[int]:
