@@ -88,6 +88,18 @@ def test_well_constrained_lap_recovered(scenario: RaceScenario) -> None:
     assert float(np.sqrt(np.mean(err**2))) < 0.25
     assert float(err.max()) < 1.0
     assert missing_stats_keys(rows[5] | {"constrainability": 0, "hessian_eigenvalues": 0}) == []
+    # evaluation columns: the error split in the true sensor frame, the section, acceleration
+    r = rows[40]
+    split = np.array([r["error_along_m"], r["error_lateral_m"], r["error_vertical_m"]])
+    assert np.isclose(np.linalg.norm(split), r["position_error_m"], atol=1e-9)
+    assert r["section"] == "walled" and np.isfinite(r["accel_mps2"])
+    # the paper's translation diagonal = its point-to-plane part + one per point-to-point pair
+    diag = np.array([r[f"hessian_diagonal_{k}"] for k in range(6)])
+    plane = np.array([r[f"plane_pairs_diagonal_{k}"] for k in range(6)])
+    n_point = diag[3:] - plane[3:]
+    assert np.allclose(n_point, n_point[0]) and n_point[0] >= 0
+    assert np.isclose(n_point[0], round(n_point[0]))
+    assert 0 < r["n_all_planar"] <= r["n_score_pairs"]
 
 
 def test_stats_record_and_score(scenario: RaceScenario) -> None:

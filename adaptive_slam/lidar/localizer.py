@@ -239,6 +239,8 @@ class AdaptiveLocalizer:
         t_score = time.perf_counter()
         if res.initial is not None:
             hess = res.initial.hessian
+            n_pairs = res.initial.n_plane + res.initial.n_point
+            diag_extra = {}
             c = score_from_diagonal_unchecked(np.diag(hess))
             score_ms = 1e3 * (time.perf_counter() - t_score)
         else:
@@ -261,7 +263,19 @@ class AdaptiveLocalizer:
             score_ms = 1e3 * (time.perf_counter() - t_score)
             normals = submap.normals[nearest[plane]] @ R
             hess = normal_matrix_unchecked(pts[plane], normals, pts[point])
+            n_pairs = int(plane.sum() + point.sum())
+            # diagnostics: the same pairs' point-to-plane part alone, and every matched point
+            # with a planar map neighbourhood as point-to-plane whatever its edge label (the
+            # view of a plane-metric engine such as GICP)
+            diag_extra = _plane_diagnostics(
+                pts, R, sq[:, 0], nearest, self._params["max_correspondence_distance_m"] ** 2,
+                submap, plane, normals,
+            )
         eig = np.linalg.eigvalsh(hess)  # the baseline context, not part of the score's cost
+        # diagnostics (not part of the score): the unnormalised diagonal C^tot and each
+        # translation axis's information once the other five axes are free (the Schur
+        # complement 1 / (H⁻¹)_ii), which sees the coupling the diagonal ignores
+        info_t = translation_information(hess)
         iterations = res.iterations if res.iterations >= 0 else int(p["max_iterations"])
         healthy, reason = self._health(n_match, res.converged, rho)
         if self.counters["n_scans"] > 1:  # the first scan keeps the given initial velocity
@@ -278,6 +292,10 @@ class AdaptiveLocalizer:
             converged=res.converged,
             constrainability=c,
             hessian_eigenvalues=eig,
+            hessian_diagonal=np.diag(hess).copy(),
+            translation_information=info_t,
+            n_score_pairs=n_pairs,
+            **diag_extra,
             healthy=healthy,
             health=reason,
             n_submap=len(submap),
@@ -420,12 +438,61 @@ class AdaptiveLocalizer:
             "converged": False,
             "constrainability": np.zeros(6),
             "hessian_eigenvalues": np.zeros(6),
+            "hessian_diagonal": np.zeros(6),
+            "translation_information": np.zeros(3),
+            "n_score_pairs": 0,
+            "plane_pairs_diagonal": np.zeros(6),
+            "all_planar_diagonal": np.zeros(6),
+            "all_planar_information": np.zeros(3),
+            "n_all_planar": 0,
             "healthy": False,
             "health": "empty_scan",
             "n_submap": 0,
             "map_updated": False,
             "time_ms": 1e3 * (time.perf_counter() - start),
         }
+
+
+def _plane_diagnostics(
+    pts: FloatArray,
+    R: FloatArray,
+    sq_dist: FloatArray,
+    nearest: NDArray[Any],
+    max_sq_dist: float,
+    submap: Submap,
+    plane: NDArray[np.bool_],
+    plane_normals: FloatArray,
+) -> dict[str, Any]:
+    """Evaluation columns beside the paper's score (not used by any controller): the diagonal
+    of the point-to-plane part of the paper's pairs, and the diagonal, translation information
+    and pair count when every matched point whose map neighbourhood is planar is a
+    point-to-plane pair (edge label ignored)."""
+    empty = np.zeros((0, 3))
+    h_pl = normal_matrix_unchecked(pts[plane], plane_normals, empty)
+    near = np.asarray(nearest, dtype=np.int64)
+    all_pl = (sq_dist <= max_sq_dist) & submap.normal_ok[near]
+    h_all = normal_matrix_unchecked(pts[all_pl], submap.normals[near[all_pl]] @ R, empty)
+    return {
+        "plane_pairs_diagonal": np.diag(h_pl).copy(),
+        "all_planar_diagonal": np.diag(h_all).copy(),
+        "all_planar_information": translation_information(h_all),
+        "n_all_planar": int(all_pl.sum()),
+    }
+
+
+def translation_information(hess: FloatArray) -> FloatArray:
+    """Information (3,) along each translation axis of a 6×6 normal matrix ordered [θ; t] when
+    the other five axes are estimated too: ``1 / (H⁻¹)_ii`` for i = 3, 4, 5 (the Schur
+    complement), in the same units as H's translation diagonal; 0 where H is singular."""
+    try:
+        cov = np.linalg.inv(hess)
+    except np.linalg.LinAlgError:
+        return np.zeros(3)
+    d = np.diag(cov)[3:]
+    out = np.zeros(3)
+    ok = np.isfinite(d) & (d > 0)
+    out[ok] = 1.0 / d[ok]
+    return out
 
 
 def _blend(a: FloatArray, b: FloatArray, weight_b: float) -> FloatArray:

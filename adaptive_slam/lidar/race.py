@@ -255,11 +255,30 @@ def run_laps(
             lap_state["failure"] = along
         last_stats = result.stats
         row = _row(i, drive, lap, along, err, result, params)
+        # evaluation only (never seen by a controller): the section kind, the error in the
+        # true sensor frame (x along the car's heading) and the programme's acceleration
+        row["section"] = scenario.world.section_at(float(drive.s[i]))
+        e_sensor = gt[:3, :3].T @ (result.pose[:3, 3] - gt[:3, 3])
+        row["error_along_m"], row["error_lateral_m"], row["error_vertical_m"] = (
+            float(e_sensor[0]),
+            float(e_sensor[1]),
+            float(e_sensor[2]),
+        )
+        row["accel_mps2"] = _acceleration(drive, i)
         rows.append(row)
         if on_row is not None:
             on_row(row)
     close_lap()
     return rows, records, drive, est
+
+
+def _acceleration(drive: Drive, i: int) -> float:
+    """The speed programme's longitudinal acceleration at sample ``i`` (m/s², central
+    difference of the sampled speed)."""
+    lo, hi = max(i - 1, 0), min(i + 1, len(drive.times) - 1)
+    if hi == lo:
+        return 0.0
+    return float((drive.speed[hi] - drive.speed[lo]) / (drive.times[hi] - drive.times[lo]))
 
 
 def _initial_localizer(

@@ -121,6 +121,9 @@ def write_plots(out: Path, rows: list[dict[str, Any]], track_xy: FloatArray) -> 
     ax.legend(fontsize=8)
     fig.tight_layout()
     written.append(_save(fig, out / "icp_time.png"))
+    from adaptive_slam.lidar.lap_report import write_lap_reports
+
+    written.extend(write_lap_reports(out, rows))
     return written
 
 
