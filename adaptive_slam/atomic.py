@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -46,3 +47,141 @@ def write_json(path: str | Path, data: Any) -> None:
     with atomic_open(path) as handle:
         json.dump(data, handle, indent=2, sort_keys=True)
         handle.write("\n")
+
+
+#: Hidden file in an output directory listing the files of the set last moved in.
+MANIFEST = ".adaptive-slam-outputs.json"
+
+
+def _output_error(path: Path, exc: OSError) -> Exception:
+    from adaptive_slam.errors import OutputError
+
+    reason = exc.strerror or type(exc).__name__
+    return OutputError(f"output {path}: {reason}")
+
+
+def prepare_output_dir(path: str | Path) -> Path:
+    """Create ``path`` (and its parents) and prove that files can be created in it; raise
+    :class:`~adaptive_slam.errors.OutputError` naming the path otherwise. Call it before any
+    work, so that a bad ``--out`` never costs a run."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        from adaptive_slam.errors import OutputError
+
+        raise OutputError(f"output {out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise _output_error(out, exc) from None
+    return out
+
+
+class OutputSet:
+    """The files of one run, written into a staging directory and moved into ``out`` together.
+
+    Opening the set validates ``out`` (:func:`prepare_output_dir`) and creates the staging
+    directory beside it (inside it, hidden, where the parent is not writable). Write every
+    output under :attr:`staging`; :meth:`commit` then moves them into ``out`` with ``last``
+    (``metrics.json``) moved last, so that a reader who sees ``last`` knows that every file
+    beside it comes from the same run. Before anything is moved, the previous set's files are
+    moved aside (``last`` first) and put back if a move fails; files of the previous set (per
+    the hidden manifest) that the new set does not have are removed. A run that fails before
+    :meth:`commit` (or a commit that fails) leaves the previous set whole. Used as a context
+    manager, the staging directory is removed on exit in every case.
+    """
+
+    def __init__(self, out: str | Path, last: str = "metrics.json") -> None:
+        out = Path(out)
+        # the folders this set creates, removed again (when empty) if it is never committed
+        self._created = [p for p in (out, *out.parents) if not os.path.lexists(p)]
+        self.out = prepare_output_dir(out)
+        self.last = last
+        self.committed = False
+        self.staging = self.out / ".never-created"
+        try:
+            self.staging = self._make_temp_dir("staging")
+        except BaseException:
+            self.discard()
+            raise
+
+    def _make_temp_dir(self, what: str) -> Path:
+        try:
+            return Path(tempfile.mkdtemp(prefix=f".{self.out.name}.{what}.", dir=self.out.parent))
+        except OSError:
+            try:
+                return Path(tempfile.mkdtemp(prefix=f".{what}.", dir=self.out))
+            except OSError as exc:
+                raise _output_error(self.out, exc) from None
+
+    def __enter__(self) -> OutputSet:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.discard()
+
+    def path(self, name: str) -> Path:
+        """Where to write output ``name`` (relative to the set) before the commit."""
+        return self.staging / name
+
+    def discard(self) -> None:
+        """Remove the staging directory (the previous set in ``out`` is not touched) and, if
+        nothing was committed, the folders that opening the set created."""
+        shutil.rmtree(self.staging, ignore_errors=True)
+        if not self.committed:
+            for folder in self._created:  # innermost first
+                try:
+                    folder.rmdir()
+                except OSError:
+                    break
+
+    def _previous(self) -> list[str]:
+        try:
+            names = json.loads((self.out / MANIFEST).read_text())
+        except (OSError, ValueError):
+            return []
+        if not isinstance(names, list):
+            return []
+        return [n for n in names if isinstance(n, str) and n and Path(n).name == n]
+
+    def commit(self) -> dict[str, Path]:
+        """Move the staged files into ``out`` (see the class docstring); their final paths."""
+        names = sorted(p.name for p in self.staging.iterdir())
+        if self.last in names:  # moved last
+            names.remove(self.last)
+            names.append(self.last)
+        for name in names:  # refuse before touching anything: a file where a folder goes
+            src, dst = self.staging / name, self.out / name
+            if dst.exists() and dst.is_dir() != src.is_dir():
+                from adaptive_slam.errors import OutputError
+
+                kind = "a directory" if dst.is_dir() else "a file"
+                raise OutputError(f"output {dst}: is {kind}; cannot replace it with the new one")
+        old = [n for n in dict.fromkeys([self.last, MANIFEST, *names, *self._previous()])]
+        backup = self._make_temp_dir("previous")
+        moved_aside: list[str] = []
+        moved_in: list[str] = []
+        try:
+            for name in old:  # the previous set's metrics.json goes first
+                if os.path.lexists(self.out / name):
+                    os.replace(self.out / name, backup / name)
+                    moved_aside.append(name)
+            for name in names:
+                os.replace(self.staging / name, self.out / name)
+                moved_in.append(name)
+            with atomic_open(self.out / MANIFEST) as handle:
+                json.dump(names, handle)
+        except OSError as exc:
+            for name in reversed(moved_in):
+                with contextlib.suppress(OSError):
+                    os.replace(self.out / name, self.staging / name)
+            for name in reversed(moved_aside):
+                with contextlib.suppress(OSError):
+                    os.replace(backup / name, self.out / name)
+            raise _output_error(Path(exc.filename or self.out), exc) from None
+        finally:
+            shutil.rmtree(backup, ignore_errors=True)
+        self.committed = True
+        return {name: self.out / name for name in names}

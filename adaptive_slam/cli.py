@@ -111,38 +111,47 @@ def load_reference(spec: str, scan_log: Any) -> Any:
 
 
 def cmd_slam2d(args: argparse.Namespace) -> int:
-    """Run the 2D SLAM and write its outputs."""
+    """Run the 2D SLAM and write its outputs as one set (see :class:`OutputSet`)."""
+    from adaptive_slam.atomic import OutputSet
     from adaptive_slam.config_build import build_dataclass
     from adaptive_slam.datasets import read_relations
-    from adaptive_slam.slam2d.config import Slam2DConfig
+    from adaptive_slam.slam2d.config import Slam2DCommandConfig
     from adaptive_slam.slam2d.run import run_slam2d, write_outputs
     from adaptive_slam.slam2d.viewer import SlamViewer
 
-    cfg = _compose("slam2d", _slam2d_overrides(args))
-    slam_cfg = build_dataclass(Slam2DConfig, cfg.pop("slam"), prefix="slam")
-    scan_log = load_log(str(cfg["log"]), lenient=bool(cfg["lenient"]), seed=int(cfg["seed"]))
-    reference = load_reference(str(cfg["reference"]), scan_log) if cfg["reference"] else None
-    relations = read_relations(cfg["relations"]) if cfg["relations"] else None
-    out = Path(str(cfg["out"]))
-    viewer = None
-    if cfg["view"] or int(cfg["snapshot_every"]) > 0:
-        every = int(cfg["snapshot_every"]) or 5
-        snap = out / "snapshots" if int(cfg["snapshot_every"]) > 0 else None
-        viewer = SlamViewer(interactive=bool(cfg["view"]), snapshot_dir=snap, every=every)
-    run = run_slam2d(
-        scan_log,
-        slam_cfg,
-        reference=reference,
-        relations=relations,
-        relations_time_offset_s=float(cfg["relations_time_offset_s"]),
-        relations_time_tolerance_s=float(cfg["relations_time_tolerance_s"]),
-        viewer=viewer,
-        progress=bool(cfg["progress"]) and sys.stderr.isatty(),
-    )
-    if viewer is not None:
-        run.metrics["n_snapshots"] = viewer.n_snapshots
-        viewer.close()
-    paths = write_outputs(run, out, reference)
+    cfg = build_dataclass(Slam2DCommandConfig, _compose("slam2d", _slam2d_overrides(args)))
+    with OutputSet(cfg.out) as outputs:  # the output location is proven before any work
+        scan_log = load_log(cfg.log, lenient=cfg.lenient, seed=cfg.seed)
+        reference = load_reference(cfg.reference, scan_log) if cfg.reference else None
+        relations = read_relations(cfg.relations) if cfg.relations else None
+        viewer = None
+        if cfg.view or cfg.snapshot_every > 0:
+            snap = outputs.path("snapshots") if cfg.snapshot_every > 0 else None
+            viewer = SlamViewer(
+                interactive=cfg.view, snapshot_dir=snap, every=cfg.snapshot_every or 5
+            )
+        try:
+            run = run_slam2d(
+                scan_log,
+                cfg.slam,
+                reference=reference,
+                relations=relations,
+                relations_time_offset_s=cfg.relations_time_offset_s,
+                relations_time_tolerance_s=cfg.relations_time_tolerance_s,
+                viewer=viewer,
+                progress=cfg.progress and sys.stderr.isatty(),
+            )
+        finally:
+            if viewer is not None:
+                viewer.close()
+        if viewer is not None:
+            run.metrics["n_snapshots"] = viewer.n_snapshots
+        _check_processed(run.metrics, cfg)
+        written = write_outputs(run, outputs.staging, reference)
+        committed = outputs.commit()
+        paths = {k: committed[p.name] for k, p in written.items()}
+        if "snapshots" in committed:
+            paths["snapshots"] = committed["snapshots"]
     keys = (
         "n_scans",
         "n_skipped_scans",
@@ -156,6 +165,24 @@ def cmd_slam2d(args: argparse.Namespace) -> int:
     print(json.dumps(summary, indent=2))
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
     return 0
+
+
+def _check_processed(metrics: dict[str, Any], cfg: Any) -> None:
+    """A run in which the SLAM used no scan is an error (with the filter counts), not a
+    success: nothing is written."""
+    n, skipped = int(metrics["n_scans"]), int(metrics["n_skipped_scans"])
+    if n > skipped:
+        return
+    f = cfg.slam.scan_filter
+    high = "sensor max" if f.max_range_m is None else f"{f.max_range_m:g}"
+    window = f"[{f.min_range_m:g}, {high})"
+    raise AdaptiveSlamError(
+        f"log {cfg.log}: no scan was processed ({skipped} of {n} skipped with fewer than "
+        f"slam.scan_filter.min_points={f.min_points} beams; beams dropped: "
+        f"{metrics.get('n_out_of_range_beams', 0)} outside the range window {window}, "
+        f"{metrics.get('n_invalid_beams', 0)} non-finite, "
+        f"{metrics.get('n_low_quality_beams', 0)} below min_quality)"
+    )
 
 
 def cmd_icp_ab(args: argparse.Namespace) -> int:
@@ -242,15 +269,24 @@ def cmd_localize(args: argparse.Namespace) -> int:
 
 
 def cmd_train(argv: list[str]) -> int:
-    """Run the Hydra app of ``adaptive-slam train`` with ``argv`` as its command line."""
-    from adaptive_slam.trainers.hydra_app import train_main
+    """Run the Hydra app of ``adaptive-slam train`` with ``argv`` as its command line: a config
+    error of a single run is one line and exit 2 before Hydra starts (``precheck``), a run error
+    exit 2, a run stopped by SIGINT / SIGTERM 130 / 143 (after its final checkpoint)."""
+    from adaptive_slam.trainers.hydra_app import precheck, train_main
 
+    error = precheck(argv)
+    if error is not None:
+        print(f"adaptive-slam train: error: {error}", file=sys.stderr)
+        return 2
     saved = sys.argv
     sys.argv = ["adaptive-slam train", *argv]
     try:
         train_main()
-    except SystemExit as exc:  # Hydra exits 1 on a config error, the app 2 on a run error
+    except SystemExit as exc:  # the app exits 2 on a run error, 130 / 143 on a signal
         return exc.code if isinstance(exc.code, int) else 1
+    except KeyboardInterrupt:  # before the loop's handlers were set, or a second SIGINT
+        print("adaptive-slam train: interrupted", file=sys.stderr)
+        return 130
     finally:
         sys.argv = saved
     return 0

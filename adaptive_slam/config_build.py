@@ -1,19 +1,108 @@
 """Build the plain, frozen config dataclasses from a (Hydra-composed) nested dict.
 
-Every key is checked against the dataclass fields and every value against the field's type, so a
-misspelt key or a wrong type stops the run before any work with a message naming the dotted key.
+Every key is checked against the dataclass fields and every value against the field's type and
+domain, so a misspelt key, a wrong type or a value out of range (a negative distance, NaN) stops
+the run before any work with a message naming the dotted key.
+
+A schema declares the domain of each numeric field with :func:`domains` (e.g.
+``@domains(max_range_m=POSITIVE)`` above ``@dataclass``); a number without a declared domain must
+still be finite.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
+from collections.abc import Callable
 from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
 
 from adaptive_slam.errors import ConfigError
 
 T = TypeVar("T")
+
+
+@dataclasses.dataclass(frozen=True)
+class Domain:
+    """The admissible values of a numeric setting: finite, and within [low, high] (either bound
+    open where ``*_open``; ``None``: unbounded on that side)."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def __contains__(self, value: object) -> bool:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return False
+        v = float(value)
+        if not math.isfinite(v):
+            return False
+        if self.low is not None and (v <= self.low if self.low_open else v < self.low):
+            return False
+        return not (self.high is not None and (v >= self.high if self.high_open else v > self.high))
+
+    def __str__(self) -> str:
+        if self.low is None and self.high is None:
+            return "a finite number"
+        if self.high is None:
+            return f"{'>' if self.low_open else '>='} {self.low:g}"
+        if self.low is None:
+            return f"{'<' if self.high_open else '<='} {self.high:g}"
+        left, right = "(" if self.low_open else "[", ")" if self.high_open else "]"
+        return f"in {left}{self.low:g}, {self.high:g}{right}"
+
+
+FINITE = Domain()
+POSITIVE = Domain(0.0, low_open=True)
+NON_NEGATIVE = Domain(0.0)
+UNIT = Domain(0.0, 1.0)  #: a share or probability, [0, 1]
+UNIT_OPEN_LOW = Domain(0.0, 1.0, low_open=True)  #: (0, 1]
+
+
+def at_least(low: float) -> Domain:
+    """``>= low``."""
+    return Domain(low)
+
+
+def in_range(low: float, high: float, *, low_open: bool = False, high_open: bool = False) -> Domain:
+    """``low ≤ value ≤ high`` (bounds open as asked)."""
+    return Domain(low, high, low_open, high_open)
+
+
+_DOMAINS_ATTR = "__config_domains__"
+
+
+def domains(**spec: Domain) -> Callable[[type[T]], type[T]]:
+    """Class decorator (above ``@dataclass``): declare the domain of numeric fields."""
+
+    def decorate(cls: type[T]) -> type[T]:
+        register_domains(cls, **spec)
+        return cls
+
+    return decorate
+
+
+def register_domains(cls: type, **spec: Domain) -> None:
+    """Declare the domain of numeric fields of dataclass ``cls`` (see :func:`domains`)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(spec) - names)
+    if unknown:
+        raise TypeError(f"{cls.__name__} has no fields {unknown}")
+    setattr(cls, _DOMAINS_ATTR, {**getattr(cls, _DOMAINS_ATTR, {}), **spec})
+
+
+def field_domains(cls: type) -> dict[str, Domain]:
+    """The declared domains of ``cls``'s numeric fields."""
+    return dict(getattr(cls, _DOMAINS_ATTR, {}))
+
+
+def _check_domain(key: str, value: Any, domain: Domain) -> None:
+    if value is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    if value not in domain:
+        raise ConfigError(f"{key}: {value!r} is out of range; it must be {domain}")
 
 
 def _check_value(key: str, value: Any, hint: Any) -> Any:
@@ -34,6 +123,17 @@ def _check_value(key: str, value: Any, hint: Any) -> Any:
             except ConfigError as exc:
                 errors.append(str(exc))
         raise ConfigError(errors[0] if errors else f"{key}: invalid value {value!r}")
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a mapping, got {value!r}")
+        key_hint, value_hint = get_args(hint) or (Any, Any)
+        checked = {}
+        for k, v in value.items():
+            _check_value(f"{key}.{k}", k, key_hint)
+            checked[k] = _check_value(f"{key}.{k}", v, value_hint)
+            if value_hint is float:
+                _check_domain(f"{key}.{k}", checked[k], FINITE)
+        return checked
     if dataclasses.is_dataclass(hint) and isinstance(hint, type):
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: expected a mapping, got {value!r}")
@@ -69,6 +169,7 @@ def build_dataclass(cls: type[T], values: dict[str, Any], prefix: str = "") -> T
                 f"unknown config key {dotted!r}; valid keys: {', '.join(sorted(names))}"
             )
         kwargs[key] = _check_value(dotted, value, hints[key])
+        _check_domain(dotted, kwargs[key], field_domains(cls).get(key, FINITE))
     try:
         return cls(**kwargs)
     except (ValueError, TypeError) as exc:

@@ -32,3 +32,7 @@ class ConfigError(AdaptiveSlamError):
 
 class RegistrationError(AdaptiveSlamError):
     """A scan matcher was called with arguments it cannot work with (not a failed match)."""
+
+
+class OutputError(AdaptiveSlamError):
+    """An output location cannot be created or written; the message names the path."""

@@ -90,8 +90,11 @@ def read_metrics(out: Path) -> dict[str, Any]:
 
 
 def hidden_files(folder: Path) -> list[Path]:
-    """Files or folders whose name starts with '.', anywhere under ``folder``."""
-    return [p for p in folder.rglob("*") if p.name.startswith(".")]
+    """Files or folders whose name starts with '.', anywhere under ``folder`` (the output set's
+    manifest excepted: it is part of the set)."""
+    from adaptive_slam.atomic import MANIFEST
+
+    return [p for p in folder.rglob("*") if p.name.startswith(".") and p.name != MANIFEST]
 
 
 def min_pair_distance(points: np.ndarray) -> float:
@@ -134,8 +137,11 @@ def test_slam2d_on_rplidar_csv_writes_all_outputs(
 
 
 def test_slam2d_outputs_are_atomic(csv_default_out: Path) -> None:
-    names = sorted(p.name for p in csv_default_out.iterdir())
+    from adaptive_slam.atomic import MANIFEST
+
+    names = sorted(p.name for p in csv_default_out.iterdir() if p.name != MANIFEST)
     assert names == ["map.npy", "map.png", "metrics.json", "trajectory.tum"]
+    assert sorted(json.loads((csv_default_out / MANIFEST).read_text())) == names
     assert hidden_files(csv_default_out) == []
 
 

@@ -15,6 +15,7 @@ search. Written here because no maintained Python library offers a 2D correlativ
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -22,12 +23,25 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from adaptive_slam.config_build import POSITIVE, at_least, domains, in_range
 from adaptive_slam.errors import RegistrationError
 from adaptive_slam.geometry.se2 import pose
 
 FloatArray = NDArray[np.float64]
 
 
+@domains(
+    window_xy_m=POSITIVE,
+    window_theta_rad=in_range(0.0, math.pi),
+    angular_step_rad=POSITIVE,
+    resolution_m=POSITIVE,
+    coarse_factor=at_least(1),
+    sigma_m=POSITIVE,
+    max_points=at_least(3),
+    max_range_m=POSITIVE,
+    prior_sigma_xy_m=POSITIVE,
+    prior_sigma_theta_rad=POSITIVE,
+)
 @dataclass(frozen=True)
 class CorrelativeOptions:
     """Search window and grid: ``window_xy_m`` (± metres around the initial guess),

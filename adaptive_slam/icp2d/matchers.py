@@ -18,6 +18,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from adaptive_slam.config_build import NON_NEGATIVE, POSITIVE, UNIT_OPEN_LOW, at_least, domains
 from adaptive_slam.errors import RegistrationError
 from adaptive_slam.geometry.se2 import pose, transform_points
 from adaptive_slam.icp2d.target import TargetCloud, as_target, single_thread
@@ -28,6 +29,17 @@ VARIANTS: tuple[str, ...] = ("svd", "gn_p2p", "gn_p2pl")
 RobustKernel = Literal["none", "huber", "cauchy"]
 
 
+@domains(
+    max_iterations=at_least(1),
+    tolerance=NON_NEGATIVE,
+    max_correspondence_distance_m=POSITIVE,
+    kernel_scale_m=POSITIVE,
+    normal_neighbours=at_least(2),
+    min_correspondences=at_least(3),
+    max_step_m=POSITIVE,
+    max_step_rad=POSITIVE,
+    degeneracy_ratio=UNIT_OPEN_LOW,
+)
 @dataclass(frozen=True)
 class IcpOptions:
     """Options shared by the three matchers.

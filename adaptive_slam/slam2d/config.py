@@ -7,6 +7,15 @@ from typing import Literal
 
 import numpy as np
 
+from adaptive_slam.config_build import (
+    FINITE,
+    NON_NEGATIVE,
+    POSITIVE,
+    UNIT,
+    UNIT_OPEN_LOW,
+    at_least,
+    domains,
+)
 from adaptive_slam.errors import ConfigError
 from adaptive_slam.icp2d.correlative import CorrelativeOptions
 from adaptive_slam.icp2d.matchers import IcpOptions
@@ -16,6 +25,31 @@ from adaptive_slam.slam2d.pose_graph import PoseGraphConfig
 Mode = Literal["scan2scan", "scan2map"]
 
 
+@domains(
+    fallback_margin=NON_NEGATIVE,
+    inlier_distance_m=POSITIVE,
+    min_inlier_ratio=UNIT,
+    local_map_keyframes=at_least(1),
+    local_map_voxel_m=POSITIVE,
+    keyframe_distance_m=NON_NEGATIVE,
+    keyframe_angle_rad=NON_NEGATIVE,
+    min_information_ratio=UNIT,
+    degenerate_ratio=UNIT,
+    turn_threshold_rad=NON_NEGATIVE,
+    speed_window=at_least(1),
+    slide_check_m=NON_NEGATIVE,
+    prior_weight_per_m=NON_NEGATIVE,
+    odometry_prior_weight_per_m=NON_NEGATIVE,
+    prior_m_per_rad=NON_NEGATIVE,
+    revision_margin=NON_NEGATIVE,
+    rival_min_m=NON_NEGATIVE,
+    rival_min_rad=NON_NEGATIVE,
+    correlative_peaks=at_least(1),
+    correlative_peak_ratio=UNIT_OPEN_LOW,
+    free_space_weight=NON_NEGATIVE,
+    free_space_margin_m=NON_NEGATIVE,
+    free_space_min_range_m=NON_NEGATIVE,
+)
 @dataclass(frozen=True)
 class TrackingConfig:
     """Front-end settings.
@@ -147,6 +181,23 @@ class TrackingConfig:
         return self.mode == "scan2map" if self.slide_check is None else self.slide_check
 
 
+@domains(
+    search_radius_m=POSITIVE,
+    min_separation_keyframes=at_least(1),
+    max_candidates=at_least(1),
+    submap_half_width=NON_NEGATIVE,
+    window_xy_m=POSITIVE,
+    window_theta_rad=POSITIVE,
+    min_inlier_ratio=UNIT,
+    min_correlative_score=UNIT,
+    attempt_every=at_least(1),
+    max_correction_m=NON_NEGATIVE,
+    correction_m_per_m=NON_NEGATIVE,
+    max_correction_rad=NON_NEGATIVE,
+    correction_rad_per_m=NON_NEGATIVE,
+    max_residual_m=POSITIVE,
+    max_residual_rad=POSITIVE,
+)
 @dataclass(frozen=True)
 class LoopClosureConfig:
     """Loop closure (``enabled``: ``None`` = on in scan-to-map mode, off in the paper's scan-to-scan
@@ -201,3 +252,29 @@ class Slam2DConfig:
         if self.loop_closure.enabled is not None:
             return self.loop_closure.enabled
         return self.tracking.mode == "scan2map"
+
+
+@domains(
+    relations_time_offset_s=FINITE,
+    relations_time_tolerance_s=POSITIVE,
+    snapshot_every=NON_NEGATIVE,
+    seed=NON_NEGATIVE,
+)
+@dataclass(frozen=True)
+class Slam2DCommandConfig:
+    """The whole configuration of ``adaptive-slam slam2d`` (``conf/slam2d.yaml``): the inputs,
+    the output directory, the run's switches and the SLAM itself. Every top-level key is checked
+    too, so a misspelt or new key (``+key=1``) stops the command before any work."""
+
+    log: str = "sim:hallway"
+    out: str = "outputs/slam2d"
+    reference: str | None = None
+    relations: str | None = None
+    relations_time_offset_s: float = 0.0
+    relations_time_tolerance_s: float = 1e-3
+    lenient: bool = False
+    view: bool = False
+    snapshot_every: int = 0
+    progress: bool = True
+    seed: int = 0
+    slam: Slam2DConfig = field(default_factory=Slam2DConfig)

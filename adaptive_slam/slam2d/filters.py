@@ -18,11 +18,15 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from adaptive_slam.config_build import NON_NEGATIVE, POSITIVE, at_least, domains
 from adaptive_slam.datasets.scan import LaserScan
 
 FloatArray = NDArray[np.float64]
 
 
+@domains(
+    min_range_m=NON_NEGATIVE, max_range_m=POSITIVE, min_quality=NON_NEGATIVE, min_points=at_least(1)
+)
 @dataclass(frozen=True)
 class ScanFilterConfig:
     """Raw-scan filter: ranges in metres; ``max_range_m=None`` uses the scan's sensor limit."""
@@ -31,6 +35,13 @@ class ScanFilterConfig:
     max_range_m: float | None = None
     min_quality: float = 0.0
     min_points: int = 10
+
+    def __post_init__(self) -> None:
+        if self.max_range_m is not None and self.max_range_m <= self.min_range_m:
+            raise ValueError(  # build_dataclass names the key's prefix
+                f"max_range_m={self.max_range_m:g} must exceed "
+                f"min_range_m={self.min_range_m:g}: every beam would be dropped"
+            )
 
 
 @dataclass(frozen=True)
@@ -69,6 +80,7 @@ def scan_to_points(scan: LaserScan, config: ScanFilterConfig) -> tuple[FloatArra
     return np.column_stack([r * np.cos(a), r * np.sin(a)]), stats
 
 
+@domains(d_min_m=NON_NEGATIVE, outlier_radius_m=POSITIVE, outlier_min_neighbours=NON_NEGATIVE)
 @dataclass(frozen=True)
 class MapFilterConfig:
     """The paper's map filters. ``d_min_m``: redundancy distance (paper: 10 cm).

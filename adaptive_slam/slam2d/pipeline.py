@@ -169,6 +169,8 @@ class Slam2D:
             "n_scans": 0,
             "n_skipped_scans": 0,
             "n_invalid_beams": 0,
+            "n_out_of_range_beams": 0,
+            "n_low_quality_beams": 0,
             "n_fallbacks": 0,
             "n_fallbacks_used": 0,
             "n_poor_matches": 0,
@@ -242,6 +244,8 @@ class Slam2D:
         rival, self._rival, self._rival_candidate = self._rival, None, None
         points, fstats = scan_to_points(scan, self.config.scan_filter)
         self.counters["n_invalid_beams"] += fstats.n_nonfinite
+        self.counters["n_out_of_range_beams"] += fstats.n_out_of_range
+        self.counters["n_low_quality_beams"] += fstats.n_low_quality
         stats: dict[str, Any] = {"scan_index": scan.index, "n_points": len(points)}
         zero = np.zeros(3)
         if len(points) < self.config.scan_filter.min_points:

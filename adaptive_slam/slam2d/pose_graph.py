@@ -13,9 +13,19 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from adaptive_slam.config_build import POSITIVE, at_least, domains
+
 FloatArray = NDArray[np.float64]
 
 
+@domains(
+    odom_sigma_xy_m=POSITIVE,
+    odom_sigma_theta_rad=POSITIVE,
+    loop_sigma_xy_m=POSITIVE,
+    loop_sigma_theta_rad=POSITIVE,
+    loop_cauchy_k=POSITIVE,
+    relinearize_skip=at_least(1),
+)
 @dataclass(frozen=True)
 class PoseGraphConfig:
     """Noise of the constraints (standard deviations in metres and radians) and the loop-closure

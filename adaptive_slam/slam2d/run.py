@@ -86,6 +86,8 @@ def run_slam2d(
         "n_scans": len(log),
         "n_skipped_scans": c["n_skipped_scans"],
         "n_invalid_beams": c["n_invalid_beams"],
+        "n_out_of_range_beams": c["n_out_of_range_beams"],
+        "n_low_quality_beams": c["n_low_quality_beams"],
         "n_malformed_lines": log.n_malformed_lines,
         "n_keyframes": len(slam.keyframes),
         "n_fallbacks": c["n_fallbacks"],
