@@ -21,10 +21,11 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from adaptive_slam.errors import AdaptiveSlamError, ConfigError
+from adaptive_slam.errors import AdaptiveSlamError, ConfigError, InputFormatError
 
+from .checkpoint import read_checkpoint
 from .run_logger import RunLogger, progress
-from .schemas import check_keys
+from .schemas import check_keys, check_values
 
 if TYPE_CHECKING:
     from torchrl.envs import EnvBase
@@ -37,6 +38,7 @@ __all__ = [
     "run_online",
     "run_ppo",
     "train",
+    "validate",
 ]
 
 #: A built run: call it to run the loop; returns the run's summary.
@@ -118,14 +120,16 @@ def run_online(
     num_threads: int,
     progress: bool = True,
     max_episodes: int = 0,
+    keep_checkpoints: int | None = None,
 ) -> dict[str, Any]:
     """``trainer=online``: one action per scan for ``total_steps`` scans, or until
     ``max_episodes`` episodes ended (0: no limit; the paper's protocol counts laps). With a
     ``SacConfig`` (controller=sac, eigen_context),
     :class:`~adaptive_slam.trainers.sac_online.OnlineSacTrainer` learns while it acts,
     checkpointing into ``run_dir/checkpoints`` every ``checkpoint_every`` scans and at the end,
-    or resuming from the checkpoint directory ``resume``; with ``None`` (controller=static) the
-    pipeline keeps its parameters. Returns the run's summary."""
+    or resuming from the checkpoint directory ``resume``, keeping the ``keep_checkpoints`` newest
+    periodic ones beside ``last``; with ``None`` (controller=static) the pipeline keeps its
+    parameters. Returns the run's summary."""
     if algorithm is None:
         if resume is not None:
             raise ConfigError("trainer.resume: the static controller has no checkpoint to resume")
@@ -153,9 +157,12 @@ def run_online(
     )
     checkpoint_dir = Path(run_dir) / "checkpoints"
     if resume is not None:
-        trainer = OnlineSacTrainer.load(Path(resume), env, config, logger, checkpoint_dir)
+        _check_resume_target(Path(resume), "trainer.total_steps", total_steps)
+        trainer = OnlineSacTrainer.load(
+            Path(resume), env, config, logger, checkpoint_dir, keep_checkpoints
+        )
     else:
-        trainer = OnlineSacTrainer(env, config, logger, checkpoint_dir)
+        trainer = OnlineSacTrainer(env, config, logger, checkpoint_dir, keep_checkpoints)
     with _progress_bar(total_steps, progress, "scans") as on_step:
         return trainer.run(total_steps, on_step=on_step, max_episodes=max_episodes)
 
@@ -186,6 +193,7 @@ def run_ppo(
     config = dataclasses.replace(algorithm, num_threads=num_threads)
     checkpoint_dir = Path(run_dir) / "checkpoints"
     if resume is not None:
+        _check_resume_target(Path(resume), "trainer.total_frames", total_frames)
         trainer = PpoTrainer.load(Path(resume), env, config, logger, checkpoint_dir)
     else:
         trainer = PpoTrainer(env, config, logger, checkpoint_dir)
@@ -193,13 +201,72 @@ def run_ppo(
         return trainer.run(total_frames, on_batch=on_batch)
 
 
+#: The checkpoint counter each trainer's length is compared with, by algorithm.
+_COUNTERS = {"sac_online": "total_steps", "ppo": "frames"}
+
+
+def _check_resume_target(resume: Path, key: str, target: int) -> dict[str, Any]:
+    """The checkpoint at ``resume`` (:func:`read_checkpoint`), refused with a :class:`ConfigError`
+    naming ``key`` when ``target`` does not go beyond the step it was written at."""
+    state = read_checkpoint(resume)
+    algorithm = state.get("spec", {}).get("algorithm")
+    counter = _COUNTERS.get(str(algorithm))
+    if counter is not None:
+        done = int(state.get("counters", {}).get(counter, 0))
+        if target <= done:
+            raise ConfigError(
+                f"{key}={target}: the checkpoint {resume} is at {counter} {done}; "
+                f"resume to a {key} above it"
+            )
+    return state
+
+
+def validate(cfg: DictConfig) -> None:
+    """Every check of a composed ``train`` config that needs no env: the keys
+    (:func:`check_keys`), the values' domains (:func:`check_values`) and, with
+    ``trainer.resume``, the checkpoint (readable, this format, of this controller's algorithm,
+    before the run's length). Raises the project's errors, naming the key or path."""
+    check_keys(cfg)
+    check_values(cfg)
+    resume = cfg.trainer.get("resume")
+    if resume is None:
+        return
+    if cfg.controller.algorithm is None:
+        raise ConfigError("trainer.resume: the static controller has no checkpoint to resume")
+    key = "total_steps" if "total_steps" in cfg.trainer else "total_frames"
+    state = _check_resume_target(Path(str(resume)), f"trainer.{key}", int(cfg.trainer[key]))
+    want = "sac_online" if key == "total_steps" else "ppo"
+    have = state.get("spec", {}).get("algorithm")
+    if have != want:
+        raise InputFormatError(
+            Path(str(resume)),
+            None,
+            f"checkpoint of algorithm={have!r}, this run (controller={cfg.controller.name}) "
+            f"has algorithm={want!r}",
+        )
+    # the network sizes the config fixes (the env's sizes are checked when the trainer loads)
+    spec = state.get("spec", {})
+    algo = cfg.controller.algorithm
+    sizes = ("hidden",) if want == "sac_online" else ("d_model", "n_heads")
+    for name in sizes:
+        value = OmegaConf.to_container(algo[name]) if name == "hidden" else int(algo[name])
+        if name in spec and spec[name] != value:
+            raise InputFormatError(
+                Path(str(resume)),
+                None,
+                f"checkpoint of networks with {name}={spec[name]}, this run has "
+                f"controller.algorithm.{name}={value}",
+            )
+
+
 def train(
     cfg: DictConfig, run_dir: Path, labels: Mapping[str, Any] | None = None
 ) -> dict[str, Any]:
     """One run of the composed config ``cfg``, everything written into ``run_dir``: builds the env,
     the logger and the trainer, runs it and returns the summary (also in ``summary.json``), with
-    ``labels`` (e.g. the group choices) added to it."""
-    check_keys(cfg)
+    ``labels`` (e.g. the group choices) added to it. The config is checked first
+    (:func:`validate`), before the env is built."""
+    validate(cfg)
     run_dir = Path(run_dir)
     env = make_env(cfg.env)
     try:

@@ -5,6 +5,13 @@ its final name only once every file is in place, so a crash mid-save never leave
 checkpoint behind (the previous one, if any, survives until the new one is complete). Torch objects
 go through ``torch.save`` / ``torch.load``; the replay buffer through its own ``dumps`` / ``loads``
 (memory-mapped tensors, so a 100k-transition buffer is written without pickling).
+
+Every ``state.pt`` holds ``"format": FORMAT_VERSION`` and the sizes its networks were built with;
+:func:`read_checkpoint` refuses a directory that is missing, holds no ``state.pt``, or whose
+``state.pt`` is unreadable (truncated, another file) or of another format, and
+:func:`check_checkpoint` one of another algorithm, env or network sizes — each as one
+:class:`~adaptive_slam.errors.InputFormatError` naming the path and what is wrong.
+:func:`prune_checkpoints` keeps the newest ``step_*`` directories of a run.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import os
 import random
+import re
 import shutil
 import uuid
 from collections.abc import Iterator
@@ -22,18 +30,28 @@ import numpy as np
 import torch
 from torchrl.data import ReplayBuffer
 
+from adaptive_slam.errors import InputFormatError
+
 __all__ = [
+    "FORMAT_VERSION",
     "atomic_dir",
     "capture_rng_state",
+    "check_checkpoint",
     "dump_replay_buffer",
     "load_replay_buffer",
     "load_state",
+    "prune_checkpoints",
+    "read_checkpoint",
     "restore_rng_state",
     "save_state",
 ]
 
 STATE_FILE = "state.pt"
 REPLAY_DIR = "replay_buffer"
+#: Written into every ``state.pt``; bumped when its layout changes (1: the first versioned one).
+FORMAT_VERSION = 1
+#: Names of the periodic checkpoint directories (``last`` is never pruned).
+STEP_DIR = re.compile(r"step_\d+")
 
 
 @contextlib.contextmanager
@@ -80,6 +98,74 @@ def load_state(directory: str | Path, name: str = STATE_FILE) -> dict[str, Any]:
     return state
 
 
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """``state.pt`` of the checkpoint directory ``path``, checked to be one this program wrote in
+    the current format; anything else raises :class:`InputFormatError` naming ``path``."""
+    directory = Path(path)
+    if not directory.exists():
+        raise InputFormatError(directory, None, "no such checkpoint directory")
+    if not directory.is_dir():
+        raise InputFormatError(directory, None, "not a checkpoint directory (a file)")
+    state_file = directory / STATE_FILE
+    if not state_file.is_file():
+        raise InputFormatError(
+            directory, None, f"not a checkpoint directory (no {STATE_FILE} in it)"
+        )
+    try:
+        state = load_state(directory)
+    except Exception as exc:  # torch.load: EOFError, RuntimeError, UnpicklingError, zip errors...
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputFormatError(
+            state_file, None, f"cannot be read, truncated or not a checkpoint ({reason})"
+        ) from None
+    if not isinstance(state, dict):
+        raise InputFormatError(state_file, None, "not a checkpoint (no state dict)")
+    version = state.get("format")
+    if version != FORMAT_VERSION:
+        found = "none (written before checkpoints were versioned)" if version is None else version
+        raise InputFormatError(
+            state_file, None, f"checkpoint format {found}, this version reads {FORMAT_VERSION}"
+        )
+    return state
+
+
+def check_checkpoint(path: str | Path, state: dict[str, Any], expected: dict[str, Any]) -> None:
+    """Raise :class:`InputFormatError` naming ``path`` when an entry of ``state["spec"]`` (the
+    algorithm, env and network sizes a checkpoint was written with) differs from ``expected``."""
+    saved = state.get("spec", {})
+    for key, want in expected.items():
+        have = saved.get(key)
+        if _plain(have) != _plain(want):
+            raise InputFormatError(
+                Path(path),
+                None,
+                f"checkpoint of {key}={_plain(have)!r}, this run has {key}={_plain(want)!r}",
+            )
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    return value
+
+
+def prune_checkpoints(directory: str | Path, keep: int | None) -> list[Path]:
+    """Delete all but the ``keep`` newest ``step_*`` directories under ``directory`` (``last`` and
+    anything else stay; ``None`` keeps all); returns the deleted paths."""
+    if keep is None:
+        return []
+    root = Path(directory)
+    if not root.is_dir():
+        return []
+    steps = sorted(p for p in root.iterdir() if p.is_dir() and STEP_DIR.fullmatch(p.name))
+    doomed = steps[: max(len(steps) - int(keep), 0)]
+    for p in doomed:
+        shutil.rmtree(p, ignore_errors=True)
+    return doomed
+
+
 def dump_replay_buffer(rb: ReplayBuffer, directory: Path, name: str = REPLAY_DIR) -> Path | None:
     """Write the buffer's storage, sampler, writer and generator under ``directory / name``.
 
@@ -99,7 +185,11 @@ def load_replay_buffer(rb: ReplayBuffer, directory: str | Path, name: str = REPL
     src = Path(directory) / name
     if not src.exists():
         return False
-    rb.loads(src)
+    try:
+        rb.loads(src)
+    except Exception as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputFormatError(src, None, f"replay buffer cannot be read ({reason})") from None
     return True
 
 

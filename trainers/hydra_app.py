@@ -2,6 +2,10 @@
 (checked against :mod:`adaptive_slam.trainers.schemas`), run :func:`~.builders.train` into the
 job's output dir and print a one-line result. ``-m`` sweeps run one job per combination through
 the selected ``hydra/launcher``; ``adaptive-slam summarize DIR`` collects them.
+
+:func:`precheck` composes and checks a single run's command line before Hydra starts it, so that
+a config error is one line and exit 2 (as for the other commands) with nothing written; a run that
+a SIGINT / SIGTERM stopped exits 130 / 143 after its final checkpoint and ``summary.json``.
 """
 
 from __future__ import annotations
@@ -16,15 +20,18 @@ from typing import Any
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig
+from omegaconf.errors import OmegaConfBaseException
 
 from adaptive_slam.errors import AdaptiveSlamError
 
-from .builders import train
+from .builders import train, validate
 from .schemas import register_configs
+from .signals import exit_code
 
-__all__ = ["format_result", "train_main"]
+__all__ = ["format_result", "precheck", "train_main"]
 
 log = logging.getLogger(__name__)
 
@@ -85,8 +92,77 @@ def train_main(cfg: DictConfig) -> float | None:
         print(f"adaptive-slam train: error: {exc}", file=sys.stderr)
         sys.exit(2)
     print(format_result(summary, run_dir), flush=True)
+    signame = summary.get("signal")
+    if summary.get("interrupted") and isinstance(signame, str):
+        last = run_dir / "checkpoints" / "last"
+        resume = f"; resume with trainer.resume={last}" if last.is_dir() else ""
+        print(
+            f"adaptive-slam train: stopped by {signame}: summary.json marked interrupted{resume}",
+            file=sys.stderr,
+        )
+        sys.exit(exit_code(signame))
     reward = summary.get("mean_reward")
     return float(reward) if isinstance(reward, int | float) else None
+
+
+#: Options after which Hydra does something other than one run of the app (or reads the config
+#: elsewhere): :func:`precheck` leaves those command lines to Hydra.
+_NOT_A_RUN = {
+    "-m",
+    "--multirun",
+    "-c",
+    "--cfg",
+    "-h",
+    "--help",
+    "--hydra-help",
+    "-i",
+    "--info",
+    "--shell-completion",
+    "-sc",
+    "-cp",
+    "--config-path",
+    "-cn",
+    "--config-name",
+    "-cd",
+    "--config-dir",
+    "--experimental-rerun",
+    "-p",
+    "--package",
+    "--resolve",
+    "--version",
+}
+
+
+def _one_line(exc: BaseException) -> str:
+    """Hydra's / OmegaConf's multi-line message (and its cause's) as one line."""
+    parts: list[str] = []
+    seen: BaseException | None = exc
+    while seen is not None and len(parts) < 3:
+        for line in str(seen).splitlines():
+            line = line.strip()
+            if line and line not in parts and not line.startswith("object_type="):
+                parts.append(line)
+        seen = seen.__cause__
+    return "; ".join(parts) if parts else type(exc).__name__
+
+
+def precheck(argv: list[str]) -> str | None:
+    """Compose ``config.yaml`` with the overrides ``argv`` and :func:`~.builders.validate` it; the
+    error as one line (``None``: fine). Command lines that are not a single run (``-m``, ``--cfg``,
+    ``--help``...) are not checked here (``None``): Hydra handles them."""
+    if any(arg.split("=", 1)[0] in _NOT_A_RUN for arg in argv):
+        return None
+    from hydra import compose, initialize_config_module
+
+    try:
+        with initialize_config_module("adaptive_slam.conf", version_base="1.3"):
+            cfg = compose("config", overrides=list(argv))
+            validate(cfg)
+    except AdaptiveSlamError as exc:
+        return str(exc)
+    except (HydraException, OmegaConfBaseException) as exc:
+        return _one_line(exc)
+    return None
 
 
 if __name__ == "__main__":

@@ -290,6 +290,53 @@ class RunLogger:
         agg["mean_icp_ms"] = _mean(r.get(icp) for r in rows) if icp else math.nan
         return agg
 
+    # --- resume ----------------------------------------------------------------------------------
+    def state(self) -> dict[str, Any]:
+        """What a checkpoint keeps to continue the current episode's rows (:meth:`resume`)."""
+        return {
+            "distance": self._distance,
+            "last_position": None if self._last_position is None else self._last_position.tolist(),
+        }
+
+    def resume(self, step: int, episode_steps: int, state: Mapping[str, Any] | None = None) -> int:
+        """Continue the run dir's existing CSVs from a checkpoint taken at ``step`` (a resume into
+        the same run dir): their rows up to ``step`` are read back and new rows follow them, so
+        the files keep the whole history; the trailing partial episode row (``complete`` = 0) is
+        dropped, as the resumed run continues that episode (``episode_steps`` steps into it) and
+        logs it whole. Rows past ``step`` (a resume from an older checkpoint) are not continued:
+        the previous files are first copied to ``<name>.before_resume_<step>.csv`` beside them.
+        ``state`` is :meth:`state` at the checkpoint. Returns the number of step rows read."""
+        old = {p: _read_csv(p) for p in (self.steps_path, self.episodes_path, self.updates_path)}
+        steps = [r for r in old[self.steps_path] if _row_step(r, "step") <= step]
+        updates = [r for r in old[self.updates_path] if _row_step(r, "step") <= step]
+        episodes = [
+            r
+            for r in old[self.episodes_path]
+            if int(r.get("complete", 1)) == 1 and _row_step(r, "end_step") <= step
+        ]
+        stale = (
+            len(steps) < len(old[self.steps_path])
+            or len(updates) < len(old[self.updates_path])
+            or any(
+                _row_step(r, "end_step") > step and int(r.get("complete", 1)) == 1
+                for r in old[self.episodes_path]
+            )
+        )
+        if stale:
+            for path, rows in old.items():
+                if rows:
+                    _write_csv(path.with_name(f"{path.stem}.before_resume_{step}.csv"), rows)
+        self.steps = steps + self.steps
+        self.updates = updates + self.updates
+        self.episodes = episodes + self.episodes
+        self._episode_start = max(len(steps) - int(episode_steps), 0)
+        if state is not None:
+            self._distance = float(state.get("distance", 0.0))
+            last = state.get("last_position")
+            self._last_position = None if last is None else np.asarray(last, dtype=float)
+        self.flush()
+        return len(steps)
+
     # --- output ----------------------------------------------------------------------------------
     def flush(self) -> None:
         """Rewrite the three CSVs atomically from the rows held in memory."""
@@ -438,6 +485,33 @@ def _episode_slices(
     if lo < len(steps):
         out.append((lo, len(steps)))
     return out
+
+
+def _parse_cell(text: str) -> Scalar:
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _read_csv(path: Path) -> list[dict[str, Scalar]]:
+    """The rows :func:`_write_csv` wrote, numbers parsed back (an empty cell: no such key)."""
+    if not path.is_file():
+        return []
+    with open(path, newline="") as handle:
+        return [
+            {k: _parse_cell(v) for k, v in row.items() if v not in ("", None) and k is not None}
+            for row in csv.DictReader(handle)
+        ]
+
+
+def _row_step(row: Mapping[str, Scalar], key: str) -> float:
+    value = row.get(key)
+    return float(value) if isinstance(value, int | float) else -math.inf
 
 
 def _write_csv(path: Path, rows: Sequence[Mapping[str, Scalar]]) -> None:

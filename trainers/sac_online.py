@@ -42,18 +42,22 @@ from torchrl.envs.utils import step_mdp
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from adaptive_slam.atomic import write_json
-from adaptive_slam.errors import ConfigError
+from adaptive_slam.errors import ConfigError, InputFormatError
 
 from .checkpoint import (
+    FORMAT_VERSION,
     atomic_dir,
     capture_rng_state,
+    check_checkpoint,
     dump_replay_buffer,
     load_replay_buffer,
-    load_state,
+    prune_checkpoints,
+    read_checkpoint,
     restore_rng_state,
     save_state,
 )
 from .run_logger import RunLogger, env_last_info, step_row
+from .signals import StopOnSignal
 
 __all__ = ["OnlineSacTrainer", "SacConfig"]
 
@@ -177,11 +181,13 @@ class OnlineSacTrainer:
         config: SacConfig,
         logger: RunLogger | None = None,
         checkpoint_dir: Path | None = None,
+        keep_checkpoints: int | None = None,
     ) -> None:
         self.env = env
         self.config = config
         self.logger = logger
         self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+        self.keep_checkpoints = keep_checkpoints  # step_* dirs kept beside last (None: all)
         if config.num_threads > 0:
             torch.set_num_threads(config.num_threads)
         torch.manual_seed(config.seed)
@@ -239,6 +245,11 @@ class OnlineSacTrainer:
         self.learner_time_s = 0.0  # time inside gradient steps (for grad steps / s)
         self.publishes = 0
         self._td: TensorDictBase | None = None  # current observation; None: reset first
+        # the current episode's actions and the env's parameter values at its reset: a resumed
+        # trainer replays them on a fresh episode of the same seed to reach the same env state
+        self._episode_actions: list[torch.Tensor] = []
+        self._episode_start_env: dict[str, Any] = {}
+        self.interrupted: str | None = None  # the signal that stopped the last run()
 
         # Thread learner state. _learn_lock is held for a whole gradient step (checkpoints take
         # it to see a consistent state); _buffer_lock guards the replay buffer; _acting_lock the
@@ -292,6 +303,8 @@ class OnlineSacTrainer:
     def _reset(self) -> TensorDictBase:
         self.episode_steps = 0
         self.episode_return = 0.0
+        self._episode_actions = []
+        self._episode_start_env = self._env_state()
         return self.env.reset()
 
     def collect(self, n_steps: int = 1) -> int:
@@ -304,6 +317,7 @@ class OnlineSacTrainer:
                 self._td = self._reset()
             phase = self.phase
             td = self.env.step(self.act(self._td))
+            self._episode_actions.append(td["action"].detach().to("cpu").clone())
             transition = td.select(*TRANSITION_KEYS).to("cpu")
             with self._buffer_lock:
                 self.rb.add(transition)
@@ -447,8 +461,22 @@ class OnlineSacTrainer:
         :attr:`episodes` reaches it (also global): per scan, collect one step, then the
         inline learner's ``utd_ratio`` gradient steps on average (or let the thread learner run),
         checkpoint every ``checkpoint_every`` scans and once at the end. ``on_step(total_steps)``
-        is called after each scan (for a progress bar). Closes the logger with the summary, which
-        is returned."""
+        is called after each scan (for a progress bar). A SIGINT / SIGTERM ends the loop after
+        the current scan, as if it were the last (:attr:`interrupted` holds its name, the summary
+        ``"interrupted": true`` and ``"signal"``). Periodic checkpoints beyond the
+        ``keep_checkpoints`` newest are deleted. Closes the logger with the summary, which is
+        returned."""
+        self.interrupted = None
+        with StopOnSignal() as stopper:
+            return self._run(total_steps, on_step, max_episodes, stopper)
+
+    def _run(
+        self,
+        total_steps: int,
+        on_step: Callable[[int], None] | None,
+        max_episodes: int,
+        stopper: StopOnSignal,
+    ) -> dict[str, Any]:
         cfg = self.config
         t0 = time.perf_counter()
         steps0, grad0, learner0 = self.total_steps, self.grad_steps, self.learner_time_s
@@ -456,8 +484,10 @@ class OnlineSacTrainer:
         if threaded:
             self.start_learner()
         try:
-            while self.total_steps < total_steps and not (
-                max_episodes > 0 and self.episodes >= max_episodes
+            while (
+                self.total_steps < total_steps
+                and not (max_episodes > 0 and self.episodes >= max_episodes)
+                and not stopper.stopped
             ):
                 self._check_learner()
                 self.collect(1)
@@ -478,11 +508,13 @@ class OnlineSacTrainer:
                     and self.total_steps % cfg.checkpoint_every == 0
                 ):
                     self.save_checkpoint(self.checkpoint_dir / f"step_{self.total_steps:07d}")
+                    prune_checkpoints(self.checkpoint_dir, self.keep_checkpoints)
                 if on_step is not None:
                     on_step(self.total_steps)
         finally:
             if threaded:
                 self.stop_learner()
+        self.interrupted = stopper.name
         if threaded and self.logger is not None:
             stats, n = self._drain_stats()
             if n:
@@ -507,7 +539,10 @@ class OnlineSacTrainer:
             "alpha": float(self.loss.log_alpha.detach().exp()),
             "run_wall_time_s": wall,
             "env_params": self._env_state().get("pipeline_params"),
+            "interrupted": self.interrupted is not None,
         }
+        if self.interrupted is not None:
+            summary["signal"] = self.interrupted
         if self.logger is not None:
             summary = self.logger.close(summary)
         return summary
@@ -578,10 +613,31 @@ class OnlineSacTrainer:
         if isinstance(theta, dict) and "theta" in state:
             theta.update({k: float(v) for k, v in state["theta"].items() if k in theta})
 
+    def spec(self) -> dict[str, Any]:
+        """What a checkpoint must share with the trainer that loads it: the algorithm, the env
+        (class, pipeline, context, controlled parameters, observation and action sizes) and the
+        network sizes."""
+        base = getattr(self.env, "base_env", self.env)
+        pipeline = getattr(base, "pipeline", None)
+        param_specs = getattr(base, "param_specs", None)
+        return {
+            "algorithm": "sac_online",
+            "env": type(base).__name__,
+            "pipeline": None if pipeline is None else type(pipeline).__name__,
+            "context": getattr(base, "context", None),
+            "params": None if param_specs is None else [str(p.name) for p in param_specs],
+            "observation_dim": self.obs_dim,
+            "action_dim": self.act_dim,
+            "hidden": list(self.config.hidden),
+        }
+
     def state_dict(self) -> dict[str, Any]:
         """Everything but the replay buffer: networks, targets, temperature, optimisers, counters,
-        RNG states and the env's parameter values."""
+        RNG states, the env's parameter values, the current episode's actions (to replay it on
+        resume) and the logger's episode state, with the format version and :meth:`spec`."""
         return {
+            "format": FORMAT_VERSION,
+            "spec": self.spec(),
             "loss": self.loss.state_dict(),
             "acting_actor": self.acting_actor.state_dict(),
             "actor_optim": self.actor_optim.state_dict(),
@@ -591,12 +647,19 @@ class OnlineSacTrainer:
                 "total_steps": self.total_steps,
                 "grad_steps": self.grad_steps,
                 "episodes": self.episodes,
+                "episode_steps": self.episode_steps,
+                "episode_return": self.episode_return,
                 "credit": self._credit,
                 "learner_time_s": self.learner_time_s,
                 "publishes": self.publishes,
             },
             "rng": capture_rng_state(),
             "env": self._env_state(),
+            "episode": {
+                "start_env": self._episode_start_env,
+                "actions": [a.clone() for a in self._episode_actions],
+            },
+            "logger": None if self.logger is None else self.logger.state(),
             "config": asdict(self.config),
             "last_observation": None if self._td is None else self._td.to("cpu").clone(),
         }
@@ -604,8 +667,11 @@ class OnlineSacTrainer:
     def save_checkpoint(self, path: Path) -> Path:
         """Write a resumable checkpoint directory at ``path`` atomically (temp dir, then rename):
         ``state.pt`` (:meth:`state_dict`), ``replay_buffer/`` and ``meta.json``. The learner is
-        paused (its lock held) while saving, so the thread learner's state is consistent."""
+        paused (its lock held) while saving, so the thread learner's state is consistent; the
+        logger's CSVs are flushed first, so they hold every row up to the checkpoint."""
         path = Path(path)
+        if self.logger is not None:
+            self.logger.flush()
         with self._learn_lock, atomic_dir(path) as tmp:
             save_state(tmp, self.state_dict())
             with self._buffer_lock:
@@ -615,6 +681,7 @@ class OnlineSacTrainer:
                 tmp / "meta.json",
                 {
                     "algorithm": "sac_online",
+                    "format": FORMAT_VERSION,
                     "total_steps": self.total_steps,
                     "grad_steps": self.grad_steps,
                     "episodes": self.episodes,
@@ -633,31 +700,88 @@ class OnlineSacTrainer:
         config: SacConfig,
         logger: RunLogger | None = None,
         checkpoint_dir: Path | None = None,
+        keep_checkpoints: int | None = None,
     ) -> OnlineSacTrainer:
         """Rebuild a trainer on ``env`` and restore a checkpoint: networks, targets, temperature,
         optimiser states, replay buffer (with its sampler's generator), counters, the env's
         parameter values and, last, the RNG states — so the next sampled action and the next
-        update equal those the saved trainer would have produced. The env itself (SLAM state) is
-        not restorable: the resumed run starts a new episode (seeded ``seed + episodes``)."""
-        trainer = cls(env, config, logger, checkpoint_dir)
-        state = load_state(path)
-        trainer.loss.load_state_dict(state["loss"])
-        trainer.acting_actor.load_state_dict(state["acting_actor"])
-        trainer.actor_optim.load_state_dict(state["actor_optim"])
-        trainer.critic_optim.load_state_dict(state["critic_optim"])
-        trainer.alpha_optim.load_state_dict(state["alpha_optim"])
+        update equal those the saved trainer would have produced. The env's SLAM state is rebuilt
+        by replaying the current episode: a fresh episode of the same seed (``seed + episodes``)
+        stepped with the checkpoint's actions of that episode (at most one episode of env steps;
+        a warning if the replayed observation differs from the saved one, e.g. an env that is not
+        deterministic). A ``logger`` writing into the checkpoint's own run dir continues its CSVs
+        (:meth:`RunLogger.resume`). A checkpoint that is not one (:func:`read_checkpoint`) or was
+        written for another env, algorithm or network sizes raises
+        :class:`~adaptive_slam.errors.InputFormatError` naming ``path``, before anything is
+        restored."""
+        state = read_checkpoint(path)
+        trainer = cls(env, config, logger, checkpoint_dir, keep_checkpoints)
+        check_checkpoint(path, state, trainer.spec())
+        try:
+            trainer.loss.load_state_dict(state["loss"])
+            trainer.acting_actor.load_state_dict(state["acting_actor"])
+            trainer.actor_optim.load_state_dict(state["actor_optim"])
+            trainer.critic_optim.load_state_dict(state["critic_optim"])
+            trainer.alpha_optim.load_state_dict(state["alpha_optim"])
+            counters = state["counters"]
+            trainer.total_steps = int(counters["total_steps"])
+            trainer.grad_steps = int(counters["grad_steps"])
+            trainer.episodes = int(counters["episodes"])
+            trainer._credit = float(counters["credit"])
+            trainer.learner_time_s = float(counters["learner_time_s"])
+            trainer.publishes = int(counters["publishes"])
+            episode = state["episode"]
+            actions = list(episode["actions"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InputFormatError(
+                Path(path) / "state.pt", None, f"checkpoint does not fit this trainer ({reason})"
+            ) from None
         load_replay_buffer(trainer.rb, path)
-        counters = state["counters"]
-        trainer.total_steps = int(counters["total_steps"])
-        trainer.grad_steps = int(counters["grad_steps"])
-        trainer.episodes = int(counters["episodes"])
-        trainer._credit = float(counters["credit"])
-        trainer.learner_time_s = float(counters["learner_time_s"])
-        trainer.publishes = int(counters["publishes"])
-        trainer._restore_env_state(state.get("env", {}))
         env.set_seed(config.seed + trainer.episodes)
+        if actions:
+            trainer._replay_episode(episode["start_env"], actions, state.get("last_observation"))
+            trainer.episode_return = float(counters["episode_return"])
+        else:  # at an episode boundary: the next reset applies the carried parameter values
+            trainer._restore_env_state(state.get("env", {}))
+        if logger is not None and Path(path).resolve().parent.parent == logger.run_dir.resolve():
+            logger.resume(trainer.total_steps, trainer.episode_steps, state.get("logger"))
         restore_rng_state(state["rng"])
         return trainer
+
+    def _replay_episode(
+        self,
+        start_env: dict[str, Any],
+        actions: list[torch.Tensor],
+        saved: TensorDictBase | None,
+    ) -> None:
+        """Reset the env to the current episode's start and step it with ``actions`` (nothing
+        stored or logged), leaving :attr:`_td` on the observation the saved trainer acted on."""
+        log.info("resume: replaying %d steps of episode %d", len(actions), self.episodes)
+        self._restore_env_state(start_env)
+        td = self._reset()
+        for action in actions:
+            td.set("action", action.to(self.device))
+            td = self.env.step(td)
+            self._episode_actions.append(action.clone())
+            if bool(td["next", "done"].any()):
+                log.warning(
+                    "resume: the env ended episode %d while replaying it (the env is not "
+                    "deterministic?): the run goes on with a new episode",
+                    self.episodes,
+                )
+                self._td = None
+                return
+            td = step_mdp(td, keep_other=False)
+        self.episode_steps = len(actions)
+        if saved is not None and not torch.equal(
+            td["observation"].to("cpu"), saved["observation"].to("cpu")
+        ):
+            log.warning(
+                "resume: the replayed episode's observation differs from the checkpoint's "
+                "(the env is not deterministic?): continuing from the replayed state"
+            )
+        self._td = td
 
 
 def _mean_reports(reports: list[dict[str, float]]) -> dict[str, float]:

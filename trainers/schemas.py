@@ -10,11 +10,18 @@ through (keys added with ``+key=value``).
 
 Choices are enums, so that a wrong choice is refused at compose time too. Network sizes are not
 here: the trainers read them from the env's specs at build time (``_partial_: true`` nodes).
+
+Numeric fields carry their domain (:func:`num`: ``ge`` / ``gt`` / ``le`` / ``lt`` bounds, finite
+unless ``inf_ok``; a list field's bounds hold for each item) and every float of a node must be
+finite; :func:`check_values` refuses a value outside it naming the dotted key
+(``trainer.total_steps=-5: must be >= 1``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import operator
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -45,8 +52,33 @@ __all__ = [
     "TimeSource",
     "TrainSchema",
     "check_keys",
+    "check_values",
+    "num",
     "register_configs",
 ]
+
+
+def num(
+    default: Any = MISSING,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    inf_ok: bool = False,
+) -> Any:
+    """A dataclass field with its numeric domain in ``metadata["domain"]`` (see
+    :func:`check_values`); ``None`` values of an optional field are always accepted."""
+    domain = {"ge": ge, "gt": gt, "le": le, "lt": lt, "inf_ok": inf_ok}
+    return field(default=default, metadata={"domain": domain})
+
+
+_BOUNDS = (
+    ("ge", ">=", operator.ge),
+    ("gt", ">", operator.gt),
+    ("le", "<=", operator.le),
+    ("lt", "<", operator.lt),
+)
 
 
 class Context(str, Enum):
@@ -85,8 +117,8 @@ class ParamEnvSchema:
 
     _target_: str = "adaptive_slam.envs.factories.make_slam2d_param_env"
     seed: int = MISSING
-    max_scans: int | None = MISSING
-    max_steps: int | None = MISSING
+    max_scans: int | None = num(ge=2)
+    max_steps: int | None = num(ge=1)
     reward: Any = MISSING
     context: Context = MISSING
     world_seed: int = MISSING
@@ -105,13 +137,13 @@ class KeyframeEnvSchema:
 
     _target_: str = "adaptive_slam.envs.factories.make_slam2d_keyframe_env"
     seed: int = MISSING
-    max_scans: int | None = MISSING
-    max_steps: int | None = MISSING
+    max_scans: int | None = num(ge=2)
+    max_steps: int | None = num(ge=1)
     reward: Any = MISSING
     world_seed: int = MISSING
-    t_max: int = MISSING
-    max_keyframe_gap_m: float | None = MISSING
-    max_keyframe_gap_rad: float | None = MISSING
+    t_max: int = num(ge=1)
+    max_keyframe_gap_m: float | None = num(gt=0)
+    max_keyframe_gap_rad: float | None = num(gt=0)
     two_stage: bool = MISSING
     slam: dict[str, Any] = field(default_factory=dict)
     device: str = MISSING
@@ -128,12 +160,12 @@ class RaceEnvSchema:
     reward: Any = MISSING
     context: Context = MISSING
     seed: int = MISSING
-    laps: int = MISSING
+    laps: int = num(ge=1)
     scenario: dict[str, Any] | None = MISSING
-    max_steps: int | None = MISSING
+    max_steps: int | None = num(ge=1)
     map_cache: str | None = MISSING
     pose_obs: PoseObs = MISSING
-    standstill_s: float = MISSING
+    standstill_s: float = num(ge=0)
     param_names: list[str] | None = MISSING
 
 
@@ -143,14 +175,14 @@ class RacingRewardSchema:
     """``reward/racing``, ``reward/slam2d``: :class:`adaptive_slam.envs.reward.RewardConfig`."""
 
     _target_: str = "adaptive_slam.envs.reward.RewardConfig"
-    w_res: float = MISSING
-    icp_budget_ms: float = MISSING
-    k_icp: float = MISSING
-    n_low: float = MISSING
-    p_low: float = MISSING
+    w_res: float = num()
+    icp_budget_ms: float = num()
+    k_icp: float = num()
+    n_low: float = num(ge=0)
+    p_low: float = num()
     time_source: TimeSource = MISSING
-    cost_to_ms: float = MISSING
-    clip: float = MISSING
+    cost_to_ms: float = num(ge=0)
+    clip: float = num(gt=0)
 
 
 @dataclass
@@ -176,23 +208,23 @@ class SacAlgorithmSchema:
     ``seed`` / ``device`` (top level) and ``checkpoint_every`` / ``num_threads`` (trainer)."""
 
     _target_: str = "adaptive_slam.trainers.sac_online.SacConfig"
-    batch_size: int = MISSING
-    buffer_size: int = MISSING
-    actor_lr: float = MISSING
-    critic_lr: float = MISSING
-    alpha_lr: float = MISSING
-    gamma: float = MISSING
-    tau: float = MISSING
-    init_alpha: float = MISSING
+    batch_size: int = num(ge=1)
+    buffer_size: int = num(ge=1)
+    actor_lr: float = num(gt=0)
+    critic_lr: float = num(gt=0)
+    alpha_lr: float = num(gt=0)
+    gamma: float = num(ge=0, le=1)
+    tau: float = num(gt=0, le=1)
+    init_alpha: float = num(gt=0)
     target_entropy: str = MISSING  # "auto" or a number
-    hidden: list[int] = MISSING
-    utd_ratio: float = MISSING
+    hidden: list[int] = num(ge=1)
+    utd_ratio: float = num(ge=0)
     learner: Learner = MISSING
-    publish_every: int = MISSING
-    warm_start_steps: int = MISSING
+    publish_every: int = num(ge=1)
+    warm_start_steps: int = num(ge=0)
     warm_start_action: str = MISSING
-    learning_starts: int = MISSING
-    random_steps: int = MISSING
+    learning_starts: int = num(ge=1)
+    random_steps: int = num(ge=0)
     deterministic_eval: bool = MISSING
     loss_function: str = MISSING
 
@@ -204,21 +236,21 @@ class PpoAlgorithmSchema:
     interpolate the ``encoder`` group."""
 
     _target_: str = "adaptive_slam.trainers.ppo.PpoConfig"
-    gamma: float = MISSING
-    lmbda: float = MISSING
-    clip_epsilon: float = MISSING
-    entropy_coef: float = MISSING
-    critic_coef: float = MISSING
-    max_grad_norm: float = MISSING
-    lr: float = MISSING
-    minibatch_size: int = MISSING
-    epochs: int = MISSING
-    frames_per_batch: int = MISSING
+    gamma: float = num(ge=0, le=1)
+    lmbda: float = num(ge=0, le=1)
+    clip_epsilon: float = num(gt=0)
+    entropy_coef: float = num(ge=0)
+    critic_coef: float = num(ge=0)
+    max_grad_norm: float = num(gt=0)
+    lr: float = num(gt=0)
+    minibatch_size: int = num(ge=1)
+    epochs: int = num(ge=1)
+    frames_per_batch: int = num(ge=1)
     loss_critic_type: str = MISSING
     normalize_advantage: bool = MISSING
-    d_model: int = MISSING
-    n_heads: int = MISSING
-    bias_loss_coef: float = MISSING
+    d_model: int = num(ge=1)
+    n_heads: int = num(ge=1)
+    bias_loss_coef: float = num(ge=0)
 
 
 @dataclass
@@ -254,23 +286,25 @@ class SharedTemporalEncoderSchema:
     """``encoder/shared_temporal``: sizes of :class:`adaptive_slam.modules.SharedTemporalEncoder`
     (its input sizes come from the env's specs)."""
 
-    d_model: int = MISSING
-    n_heads: int = MISSING
+    d_model: int = num(ge=1)
+    n_heads: int = num(ge=1)
 
 
 # --- trainer/ -----------------------------------------------------------------------------------
 @dataclass
 class OnlineTrainerSchema:
     """``trainer/online``: :func:`adaptive_slam.trainers.builders.run_online`, one action per
-    scan for ``total_steps`` scans, or until ``max_episodes`` episodes ended (0: no limit)."""
+    scan for ``total_steps`` scans, or until ``max_episodes`` episodes ended (0: no limit);
+    ``keep_checkpoints``: the periodic checkpoints kept beside ``last`` (the newest; null: all)."""
 
     _target_: str = "adaptive_slam.trainers.builders.run_online"
     _partial_: bool = True
-    total_steps: int = MISSING
-    max_episodes: int = 0
-    checkpoint_every: int = MISSING
+    total_steps: int = num(ge=1)
+    max_episodes: int = num(0, ge=0)
+    checkpoint_every: int = num(ge=0)
+    keep_checkpoints: int | None = num(ge=0)
     resume: str | None = MISSING
-    num_threads: int = MISSING
+    num_threads: int = num(le=1024)  # ≤ 0: torch's default
     progress: bool = MISSING
 
 
@@ -281,9 +315,9 @@ class PpoTrainerSchema:
 
     _target_: str = "adaptive_slam.trainers.builders.run_ppo"
     _partial_: bool = True
-    total_frames: int = MISSING
+    total_frames: int = num(ge=1)
     resume: str | None = MISSING
-    num_threads: int = MISSING
+    num_threads: int = num(le=1024)  # ≤ 0: torch's default
     progress: bool = MISSING
 
 
@@ -295,8 +329,8 @@ class CsvLoggerSchema:
     _target_: str = "adaptive_slam.trainers.run_logger.RunLogger"
     _partial_: bool = True
     plots: bool = MISSING
-    fail_threshold_m: float = MISSING
-    flush_every: int = MISSING
+    fail_threshold_m: float = num(gt=0)
+    flush_every: int = num(ge=1)
 
 
 # --- the primary config -------------------------------------------------------------------------
@@ -361,3 +395,44 @@ def check_keys(cfg: DictConfig, prefix: str = "") -> None:
             value._is_none() or value._is_missing() or value._is_interpolation()
         ):
             check_keys(value, prefix=f"{name}.")
+
+
+def check_values(cfg: DictConfig, prefix: str = "") -> None:
+    """Raise :class:`ConfigError` naming the first value of ``cfg`` outside its field's domain
+    (:func:`num`) or, for any float of a schema node, not finite: ``key=value: must be ...``."""
+    schema = OmegaConf.get_type(cfg)
+    fields = (
+        {f.name: f for f in dataclasses.fields(schema)}
+        if dataclasses.is_dataclass(schema) and isinstance(schema, type)
+        else {}
+    )
+    for key in cfg:
+        name = f"{prefix}{key!s}"
+        node = cfg._get_node(key)
+        if isinstance(node, DictConfig):
+            if not (node._is_none() or node._is_missing()):
+                check_values(node, prefix=f"{name}.")
+            continue
+        if node is None or node._is_missing() or not fields:
+            continue  # a free-form node (env.slam, a scenario) is checked by its own code
+        value = cfg[key]
+        spec = fields.get(str(key))
+        domain = spec.metadata.get("domain") if spec is not None else None
+        shown = OmegaConf.to_container(value) if OmegaConf.is_list(value) else value
+        items = list(shown) if isinstance(shown, list) else [shown]
+        for item in items:
+            _check_number(name, shown, item, domain)
+
+
+def _check_number(name: str, shown: Any, item: Any, domain: dict[str, Any] | None) -> None:
+    if isinstance(item, bool) or not isinstance(item, int | float):
+        return
+    x = float(item)
+    if math.isnan(x) or (math.isinf(x) and not (domain or {}).get("inf_ok")):
+        raise ConfigError(f"{name}={shown}: must be finite")
+    if domain is None:
+        return
+    for bound, symbol, holds in _BOUNDS:
+        limit = domain.get(bound)
+        if limit is not None and not holds(x, limit):
+            raise ConfigError(f"{name}={shown}: must be {symbol} {limit:g}")
