@@ -45,14 +45,24 @@ from adaptive_slam.modules import (
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import InteractionType, set_composite_lp_aggregate, set_interaction_type
 from torchrl.envs import Compose, EnvBase, InitTracker, TransformedEnv
+from torchrl.envs.utils import step_mdp
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from adaptive_slam.atomic import write_json
-from adaptive_slam.errors import ConfigError
+from adaptive_slam.errors import ConfigError, InputFormatError
 
-from .checkpoint import atomic_dir, capture_rng_state, load_state, restore_rng_state, save_state
+from .checkpoint import (
+    FORMAT_VERSION,
+    atomic_dir,
+    capture_rng_state,
+    check_checkpoint,
+    read_checkpoint,
+    restore_rng_state,
+    save_state,
+)
 from .run_logger import RunLogger, env_last_info, step_row
+from .signals import StopOnSignal
 
 __all__ = ["PpoConfig", "PpoTrainer"]
 
@@ -195,6 +205,10 @@ class PpoTrainer:
         self.episode_steps = 0
         self.episode_return = 0.0
         self._td: TensorDictBase | None = None
+        # the current episode's actions: a resumed trainer replays them (see load)
+        self._episode_actions: list[dict[str, torch.Tensor]] = []
+        self.interrupted: str | None = None  # the signal that stopped the last run()
+        self._imu_dim, self._context_dim = imu_dim, context_dim
 
     # --- acting ----------------------------------------------------------------------------------
     def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
@@ -212,6 +226,7 @@ class PpoTrainer:
     def _reset(self) -> TensorDictBase:
         self.episode_steps = 0
         self.episode_return = 0.0
+        self._episode_actions = []
         return self.env.reset()
 
     def collect(self) -> TensorDictBase:
@@ -225,6 +240,9 @@ class PpoTrainer:
                 self._td = self._reset()
             td = self.act(self._td)
             out, nxt = self.env.step_and_maybe_reset(td)
+            self._episode_actions.append(
+                {name: out.get(name).detach().to("cpu").clone() for name in BERNOULLI_ACTIONS}
+            )
             steps.append(
                 out.select(
                     *OBS_KEYS,
@@ -270,6 +288,7 @@ class PpoTrainer:
                 self.episodes += 1
                 self.episode_steps = 0
                 self.episode_return = 0.0
+                self._episode_actions = []  # step_and_maybe_reset started the next episode
             self._td = nxt
         batch = TensorDict.stack(steps).to(self.device)
         nxt_td: TensorDictBase = batch.get("next")
@@ -378,13 +397,25 @@ class PpoTrainer:
         """Collect and update batch after batch until :attr:`frames` reaches ``total_frames`` (a
         global count, whole batches; a resumed trainer continues), the learning rate annealed to
         zero at the last optimiser step; checkpoint at the end when a ``checkpoint_dir`` is set.
-        ``on_batch(frames)`` is called after each batch. Closes the logger with the summary."""
+        ``on_batch(frames)`` is called after each batch. A SIGINT / SIGTERM ends the loop after
+        the current batch's update (:attr:`interrupted`, the summary's ``"interrupted"`` and
+        ``"signal"``). Closes the logger with the summary."""
+        self.interrupted = None
+        with StopOnSignal() as stopper:
+            return self._run(total_frames, on_batch, stopper)
+
+    def _run(
+        self,
+        total_frames: int,
+        on_batch: Callable[[int], None] | None,
+        stopper: StopOnSignal,
+    ) -> dict[str, Any]:
         t0 = time.perf_counter()
         self.anneal_steps = self.planned_optim_steps(total_frames)
         frames0, steps0 = self.frames, self.optim_steps
         last: dict[str, float] = {}
         collect_s = update_s = 0.0
-        while self.frames < total_frames:
+        while self.frames < total_frames and not stopper.stopped:
             t1 = time.perf_counter()
             batch = self.collect()
             t2 = time.perf_counter()
@@ -395,6 +426,7 @@ class PpoTrainer:
                 self.logger.log_update(last)
             if on_batch is not None:
                 on_batch(self.frames)
+        self.interrupted = stopper.name
         wall = time.perf_counter() - t0
         if self.checkpoint_dir is not None:
             self.save_checkpoint(self.checkpoint_dir / "last")
@@ -411,15 +443,34 @@ class PpoTrainer:
             "episodes_finished": self.episodes,
             "run_wall_time_s": wall,
             **{f"last_{k}": v for k, v in last.items() if k.startswith("loss_")},
+            "interrupted": self.interrupted is not None,
         }
+        if self.interrupted is not None:
+            summary["signal"] = self.interrupted
         if self.logger is not None:
             summary = self.logger.close(summary)
         return summary
 
     # --- checkpoints -----------------------------------------------------------------------------
-    def state_dict(self) -> dict[str, Any]:
-        """Networks, optimiser, counters, the minibatch generator and the global RNG states."""
+    def spec(self) -> dict[str, Any]:
+        """What a checkpoint must share with the trainer that loads it: the algorithm, the env's
+        class and observation sizes, and the encoder's sizes."""
         return {
+            "algorithm": "ppo",
+            "env": type(self.base_env).__name__,
+            "imu_dim": self._imu_dim,
+            "context_dim": self._context_dim,
+            "d_model": self.config.d_model,
+            "n_heads": self.config.n_heads,
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        """Networks, optimiser, counters, the minibatch generator, the global RNG states, the
+        current episode's actions and observation (with the LSTM state) and the logger's episode
+        state, with the format version and :meth:`spec`."""
+        return {
+            "format": FORMAT_VERSION,
+            "spec": self.spec(),
             "encoder": self.encoder.state_dict(),
             "heads": self.heads.state_dict(),
             "value_heads": self.value_heads.state_dict(),
@@ -430,22 +481,30 @@ class PpoTrainer:
                 "optim_steps": self.optim_steps,
                 "anneal_steps": self.anneal_steps,
                 "episodes": self.episodes,
+                "episode_steps": self.episode_steps,
+                "episode_return": self.episode_return,
             },
             "generator": self.generator.get_state(),
             "rng": capture_rng_state(),
+            "episode": {"actions": [dict(a) for a in self._episode_actions]},
+            "last_observation": None if self._td is None else self._td.to("cpu").clone(),
+            "logger": None if self.logger is None else self.logger.state(),
             "config": asdict(self.config),
         }
 
     def save_checkpoint(self, path: Path) -> Path:
-        """Write ``state.pt`` (:meth:`state_dict`) and ``meta.json`` into ``path`` atomically. PPO
-        is on-policy: there is no buffer to keep, and the env resumes with a new episode."""
+        """Write ``state.pt`` (:meth:`state_dict`) and ``meta.json`` into ``path`` atomically,
+        after flushing the logger's CSVs. PPO is on-policy: there is no buffer to keep."""
         path = Path(path)
+        if self.logger is not None:
+            self.logger.flush()
         with atomic_dir(path) as tmp:
             save_state(tmp, self.state_dict())
             write_json(
                 tmp / "meta.json",
                 {
                     "algorithm": "ppo",
+                    "format": FORMAT_VERSION,
                     "frames": self.frames,
                     "optim_steps": self.optim_steps,
                     "episodes": self.episodes,
@@ -463,21 +522,65 @@ class PpoTrainer:
         logger: RunLogger | None = None,
         checkpoint_dir: Path | None = None,
     ) -> PpoTrainer:
-        """Rebuild a trainer on ``env`` (bare, as for ``__init__``) and restore a checkpoint; the
-        env starts a new episode (seeded ``seed + episodes``)."""
+        """Rebuild a trainer on ``env`` (bare, as for ``__init__``) and restore a checkpoint. The
+        env's SLAM state is rebuilt by replaying the current episode's actions on a fresh episode
+        of the same seed (``seed + episodes``); the trainer then acts on the saved observation and
+        LSTM state, so the next batch equals the one the saved trainer would have collected. A
+        ``logger`` in the checkpoint's own run dir continues its CSVs. A checkpoint that is not one
+        or was written for another env or encoder raises
+        :class:`~adaptive_slam.errors.InputFormatError` naming ``path``."""
+        state = read_checkpoint(path)
         trainer = cls(env, config, logger, checkpoint_dir)
-        state = load_state(path)
-        trainer.encoder.load_state_dict(state["encoder"])
-        trainer.heads.load_state_dict(state["heads"])
-        trainer.value_heads.load_state_dict(state["value_heads"])
-        trainer.optim.load_state_dict(state["optim"])
-        c = state["counters"]
-        trainer.frames = int(c["frames"])
-        trainer.batches = int(c["batches"])
-        trainer.optim_steps = int(c["optim_steps"])
-        trainer.anneal_steps = None if c["anneal_steps"] is None else int(c["anneal_steps"])
-        trainer.episodes = int(c["episodes"])
-        trainer.generator.set_state(state["generator"])
+        check_checkpoint(path, state, trainer.spec())
+        try:
+            trainer.encoder.load_state_dict(state["encoder"])
+            trainer.heads.load_state_dict(state["heads"])
+            trainer.value_heads.load_state_dict(state["value_heads"])
+            trainer.optim.load_state_dict(state["optim"])
+            c = state["counters"]
+            trainer.frames = int(c["frames"])
+            trainer.batches = int(c["batches"])
+            trainer.optim_steps = int(c["optim_steps"])
+            trainer.anneal_steps = None if c["anneal_steps"] is None else int(c["anneal_steps"])
+            trainer.episodes = int(c["episodes"])
+            trainer.generator.set_state(state["generator"])
+            actions = list(state["episode"]["actions"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InputFormatError(
+                Path(path) / "state.pt", None, f"checkpoint does not fit this trainer ({reason})"
+            ) from None
         trainer.env.set_seed(config.seed + trainer.episodes)
+        saved = state.get("last_observation")
+        if saved is not None:
+            trainer._replay_episode(actions, saved)
+            trainer.episode_return = float(c["episode_return"])
+        if logger is not None and Path(path).resolve().parent.parent == logger.run_dir.resolve():
+            logger.resume(trainer.frames, trainer.episode_steps, state.get("logger"))
         restore_rng_state(state["rng"])
         return trainer
+
+    def _replay_episode(
+        self, actions: list[dict[str, torch.Tensor]], saved: TensorDictBase
+    ) -> None:
+        """Reset the env and step it with ``actions`` (nothing stored or logged), then act on the
+        saved observation and LSTM state ``saved``."""
+        log.info("resume: replaying %d steps of episode %d", len(actions), self.episodes)
+        td = self._reset()
+        for action in actions:
+            for name, value in action.items():
+                td.set(name, value.to(self.device))
+            td = step_mdp(self.env.step(td), keep_other=False)
+            self._episode_actions.append(dict(action))
+        self.episode_steps = len(actions)
+        same = all(
+            torch.equal(td.get(key).to("cpu"), saved.get(key).to("cpu"))
+            for key in ("imu", "context")
+            if key in td.keys() and key in saved.keys()
+        )
+        if not same:
+            log.warning(
+                "resume: the replayed episode's observation differs from the checkpoint's "
+                "(the env is not deterministic?): continuing from the checkpoint's"
+            )
+        self._td = saved.to(self.device)
