@@ -213,10 +213,12 @@ def _localize_overrides(args: argparse.Namespace) -> list[str]:
 
 
 def cmd_localize(args: argparse.Namespace) -> int:
-    """Simulate and localize laps; write the per-scan CSV, trajectories, metrics and plots."""
+    """Simulate and localize laps; write the per-scan CSV, trajectories, metrics and plots as
+    one set (see :class:`OutputSet`)."""
+    from adaptive_slam.atomic import OutputSet
     from adaptive_slam.config_build import build_dataclass
-    from adaptive_slam.lidar.localizer import FrontEndConfig
-    from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, run_laps
+    from adaptive_slam.lidar.localize_config import LocalizeCommandConfig
+    from adaptive_slam.lidar.race import RaceScenario, run_laps
     from adaptive_slam.lidar.report import (
         lap_metrics,
         write_metrics,
@@ -225,33 +227,34 @@ def cmd_localize(args: argparse.Namespace) -> int:
         write_trajectories,
     )
 
-    cfg = _compose("localize", _localize_overrides(args))
-    frontend = build_dataclass(FrontEndConfig, cfg.pop("frontend"), prefix="frontend")
-    scenario_cfg = build_dataclass(ScenarioConfig, cfg.pop("scenario"), prefix="scenario")
-    out = Path(str(cfg["out"]))
-    cache = Path(str(cfg["map_cache"])) if cfg["map_cache"] else None
-    scenario = RaceScenario(scenario_cfg, map_cache=cache)
-    rows, records, drive, est = run_laps(
-        scenario,
-        frontend,
-        laps=int(cfg["laps"]),
-        seed=int(cfg["seed"]),
-        stop_lap_on_failure=bool(cfg["stop_lap_on_failure"]),
-        max_scans=None if cfg["max_scans"] is None else int(cfg["max_scans"]),
-        progress=bool(cfg["progress"]) and sys.stderr.isatty(),
-    )
-    out.mkdir(parents=True, exist_ok=True)
-    metrics = lap_metrics(rows, records)
-    metrics.update(
-        track=scenario.track.name,
-        params=args.params or "initial_tuned",
-        seed=int(cfg["seed"]),
-        frontend=frontend.params,
-    )
-    write_rows_csv(out / "scans.csv", rows)
-    write_trajectories(out, drive.times, est)
-    write_plots(out, rows, scenario.track.centre)
-    write_metrics(out, metrics)
+    cfg = build_dataclass(LocalizeCommandConfig, _compose("localize", _localize_overrides(args)))
+    with OutputSet(cfg.out) as outputs:  # the output location is proven before any work
+        cache = Path(cfg.map_cache) if cfg.map_cache else None
+        scenario = RaceScenario(cfg.scenario, map_cache=cache)
+        rows, records, drive, est = run_laps(
+            scenario,
+            cfg.frontend,
+            laps=cfg.laps,
+            seed=cfg.seed,
+            stop_lap_on_failure=cfg.stop_lap_on_failure,
+            max_scans=cfg.max_scans,
+            progress=cfg.progress and sys.stderr.isatty(),
+        )
+        if not rows:
+            raise AdaptiveSlamError(f"localize {scenario.track.name}: no scan was localized")
+        metrics = lap_metrics(rows, records)
+        metrics.update(
+            track=scenario.track.name,
+            params=args.params or "initial_tuned",
+            seed=cfg.seed,
+            frontend=cfg.frontend.params,
+        )
+        staging = outputs.staging
+        write_rows_csv(staging / "scans.csv", rows)
+        write_trajectories(staging, drive.times, est)
+        write_plots(staging, rows, scenario.track.centre)
+        write_metrics(staging, metrics)
+        outputs.commit()
     keys = (
         "track",
         "laps",
@@ -264,6 +267,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
         "compute_cost_mean",
     )
     print(json.dumps({k: metrics[k] for k in keys}, indent=2))
+    out = outputs.out
     print(f"wrote {out}/{{scans.csv,trajectory.tum,trajectory.kitti,metrics.json,*.png}}")
     return 0
 

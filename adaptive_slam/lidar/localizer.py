@@ -40,6 +40,7 @@ from kiss_icp.voxelization import voxel_down_sample
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from adaptive_slam.config_build import FINITE, NON_NEGATIVE, POSITIVE, at_least, domains, in_range
 from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.constrainability import (
@@ -71,6 +72,12 @@ PARAM_SPACE: tuple[ParamSpec, ...] = (
 )
 
 
+@domains(
+    ms_per_point_iter=FINITE,
+    ms_per_map_point=FINITE,
+    ms_per_raw_point=FINITE,
+    ms_fixed=FINITE,
+)
 @dataclass
 class CostModel:
     """Deterministic compute-cost model of one front-end step, in model-milliseconds:
@@ -99,6 +106,16 @@ class CostModel:
         return max(cost, 0.0)
 
 
+@domains(
+    min_range_m=NON_NEGATIVE,
+    submap_margin_m=NON_NEGATIVE,
+    feature_half_window=at_least(1),
+    n_low=NON_NEGATIVE,
+    residual_jump_factor=POSITIVE,
+    num_threads=at_least(1),
+    motion_smoothing=in_range(0.0, 1.0, high_open=True),
+    score_max_points=NON_NEGATIVE,
+)
 @dataclass
 class FrontEndConfig:
     """Settings of :class:`AdaptiveLocalizer` that are not adapted online.

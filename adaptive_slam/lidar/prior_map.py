@@ -12,7 +12,10 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import os
+import zipfile
+import zlib
 from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -29,6 +32,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
+
+#: What reading a damaged ``.npz`` raises (a truncated zip, a bad member, a missing array).
+_LOAD_ERRORS = (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile, zlib.error)
 
 
 class PriorMap:
@@ -103,12 +109,22 @@ class PriorMap:
 
     @classmethod
     def load(cls, path: Path) -> PriorMap:
-        """Read a map written by :meth:`save`; a damaged file raises :class:`InputFormatError`."""
+        """Read a map written by :meth:`save`; a damaged file (truncated, not an ``.npz``,
+        missing arrays, points not (M, 3) finite, a voxel size not positive) raises
+        :class:`InputFormatError`."""
         try:
-            with np.load(path) as data:
-                return cls(data["points"].astype(np.float64), float(data["voxel_m"]))
-        except (OSError, KeyError, ValueError) as exc:
-            raise InputFormatError(path, None, f"not a prior map file: {exc}") from exc
+            with np.load(path, allow_pickle=False) as data:
+                points = np.asarray(data["points"], dtype=np.float64)
+                voxel_m = float(data["voxel_m"])
+        except _LOAD_ERRORS as exc:
+            raise InputFormatError(path, None, f"not a prior map file: {exc}") from None
+        if points.ndim != 2 or points.shape[1] != 3 or not np.isfinite(points).all():
+            raise InputFormatError(
+                path, None, f"points of shape {points.shape} are not (M, 3) finite"
+            )
+        if not (math.isfinite(voxel_m) and voxel_m > 0):
+            raise InputFormatError(path, None, f"voxel_m={voxel_m} is not positive")
+        return cls(points, voxel_m)
 
 
 def accumulate(scans_world: Iterable[FloatArray], voxel_m: float, chunk: int = 50) -> FloatArray:

@@ -19,7 +19,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from adaptive_slam.config_build import POSITIVE, domains
 from adaptive_slam.datasets.pointcloud import PointCloudScan
+from adaptive_slam.errors import InputFormatError
 from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig
 from adaptive_slam.lidar.prior_map import PriorMap, accumulate, cache_dir, cache_key
@@ -32,6 +34,7 @@ log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 
 
+@domains(spacing_m=POSITIVE, voxel_m=POSITIVE, max_range_m=POSITIVE)
 @dataclass
 class SurveyConfig:
     """How the prior map is made: survey scans every ``spacing_m`` along the centre line with
@@ -42,6 +45,7 @@ class SurveyConfig:
     max_range_m: float = 150.0
 
 
+@domains(fail_threshold_m=POSITIVE)
 @dataclass
 class ScenarioConfig:
     """Everything that defines the simulated laps of one track (not the front-end)."""
@@ -104,14 +108,21 @@ class RaceScenario:
         )
         path = self.map_cache / f"{self.track.name}-{key}.npz"
         if path.exists():
-            self._prior = PriorMap.load(path)
-            log.info("prior map %s: %d points (cached)", path, len(self._prior))
-            return self._prior
+            try:
+                self._prior = PriorMap.load(path)
+            except InputFormatError as exc:  # a damaged cache heals: rebuilt and rewritten
+                log.warning("%s; rebuilding the prior map", exc)
+            else:
+                log.info("prior map %s: %d points (cached)", path, len(self._prior))
+                return self._prior
         start = time.perf_counter()
         pts = accumulate(self._survey_scans(), sv.voxel_m)
         self._prior = PriorMap(pts, sv.voxel_m)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self._prior.save(path, {"track": self.track.name, "key": key})
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._prior.save(path, {"track": self.track.name, "key": key})
+        except OSError as exc:  # a cache that cannot be written costs a rebuild next time
+            log.warning("prior map cache %s not written: %s", path, exc.strerror or exc)
         log.info(
             "prior map %s: %d points surveyed in %.1f s",
             path,

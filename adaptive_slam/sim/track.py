@@ -29,6 +29,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from adaptive_slam.config_build import (
+    NON_NEGATIVE,
+    POSITIVE,
+    UNIT,
+    UNIT_OPEN_LOW,
+    at_least,
+    domains,
+)
 from adaptive_slam.errors import ConfigError, InputFormatError
 from adaptive_slam.paths import data_path
 
@@ -54,6 +62,9 @@ LABELS: dict[str, int] = {
 STRUCTURE_KINDS: tuple[str, ...] = ("poles", "signs", "grandstands", "trees", "light_towers")
 
 _MIN_TRACK_POINTS = 10
+#: A shorter loop (or one narrower across than this) cannot carry a world (read_track refuses it).
+_MIN_LOOP_M = 20.0
+_MIN_LOOP_SPREAD_M = 0.5
 _EMBED_M = 0.5  # structures start this far below the smooth ground, so no gap shows on slopes
 
 
@@ -258,7 +269,37 @@ def read_track(path: str | Path) -> Track:
         raise InputFormatError(
             p, None, f"needs at least {_MIN_TRACK_POINTS} distinct points, found {len(rows)}"
         )
+    _check_loop_shape(p, rows[:, :2], np.flatnonzero(keep))
     return Track(p.stem, rows[:, :2], rows[:, 2], rows[:, 3])
+
+
+def _check_loop_shape(path: Path, xy: FloatArray, data_index: IntArray) -> None:
+    """Refuse a centre line that passes the reader but no world can be built on: a loop shorter
+    than :data:`_MIN_LOOP_M`, points that all lie on one line (the loop encloses nothing), or a
+    point where the line turns straight back (its two neighbours coincide: no tangent)."""
+    seg = np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1)
+    length = float(seg.sum())
+    if length < _MIN_LOOP_M:
+        raise InputFormatError(
+            path, None, f"the loop is {length:.3g} m long; a track needs at least {_MIN_LOOP_M} m"
+        )
+    centred = xy - xy.mean(axis=0)
+    spread = np.linalg.svd(centred, compute_uv=False) / np.sqrt(len(xy))
+    if spread[1] < _MIN_LOOP_SPREAD_M:
+        raise InputFormatError(
+            path,
+            None,
+            f"the centre-line points lie on one line ({spread[1]:.3g} m across it): "
+            "the loop encloses no area",
+        )
+    chord = np.linalg.norm(np.roll(xy, -1, axis=0) - np.roll(xy, 1, axis=0), axis=1)
+    bad = np.flatnonzero(chord < 1e-9)
+    if len(bad):
+        raise InputFormatError(
+            path,
+            _data_line_number(path, int(data_index[bad[0]])),
+            "the centre line turns straight back here (its two neighbours coincide)",
+        )
 
 
 def _data_line_number(path: Path, index: int) -> int | None:
@@ -351,6 +392,13 @@ def resolve_track(name_or_path: str | Path) -> Track:
 # --------------------------------------------------------------------------------------------------
 
 
+@domains(
+    poles=NON_NEGATIVE,
+    signs=NON_NEGATIVE,
+    grandstands=NON_NEGATIVE,
+    trees=NON_NEGATIVE,
+    light_towers=NON_NEGATIVE,
+)
 @dataclass
 class StructureDensity:
     """Expected number of structures per 100 m of section length, both sides together.
@@ -382,6 +430,33 @@ def _mixed_density() -> StructureDensity:
     return StructureDensity(poles=1.5, signs=0.5, grandstands=0.15, trees=0.5, light_towers=0.2)
 
 
+@domains(
+    seed=NON_NEGATIVE,
+    section_length_m=POSITIVE,
+    p_walled=NON_NEGATIVE,
+    p_open=NON_NEGATIVE,
+    p_mixed=NON_NEGATIVE,
+    wall_height_m=POSITIVE,
+    wall_thickness_m=POSITIVE,
+    wall_gap_min_m=NON_NEGATIVE,
+    wall_gap_max_m=NON_NEGATIVE,
+    catch_fence_prob=UNIT,
+    fence_height_m=POSITIVE,
+    fence_pole_spacing_m=POSITIVE,
+    fence_pole_diameter_m=POSITIVE,
+    near_band_m=NON_NEGATIVE,
+    open_clear_min_m=NON_NEGATIVE,
+    open_clear_max_m=NON_NEGATIVE,
+    far_band_m=NON_NEGATIVE,
+    runoff_width_m=NON_NEGATIVE,
+    inner_clip_fraction=UNIT_OPEN_LOW,
+    ground_resolution_m=POSITIVE,
+    ground_undulation_m=NON_NEGATIVE,
+    ground_wavelength_m=POSITIVE,
+    ground_components=at_least(1),
+    ground_roughness_m=NON_NEGATIVE,
+    structure_jitter_m=NON_NEGATIVE,
+)
 @dataclass
 class WorldConfig:
     """Parameters of a ``TrackWorld`` (lengths in metres, probabilities in [0, 1]).

@@ -35,6 +35,7 @@ from scipy.interpolate import CubicSpline
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
+from adaptive_slam.config_build import FINITE, NON_NEGATIVE, POSITIVE, at_least, domains, in_range
 from adaptive_slam.errors import ConfigError
 from adaptive_slam.geometry import se3
 from adaptive_slam.geometry.trajectory3d import Trajectory3D
@@ -274,6 +275,20 @@ def _grid(length_m: float) -> tuple[FloatArray, float]:
 # --------------------------------------------------------------------------------------------------
 
 
+@domains(
+    v_max_mps=POSITIVE,
+    v_min_mps=NON_NEGATIVE,
+    a_lat_mps2=POSITIVE,
+    a_accel_mps2=POSITIVE,
+    a_brake_mps2=POSITIVE,
+    speed_scale_jitter=in_range(0.0, 1.0, high_open=True),
+    sensor_height_m=FINITE,
+    rate_hz=POSITIVE,
+    laps=at_least(1),
+    start_standstill_s=NON_NEGATIVE,
+    smoothing_m=NON_NEGATIVE,
+    speed_changes_per_lap=NON_NEGATIVE,
+)
 @dataclass
 class DriveConfig:
     """How the simulated race car drives (SI units: m, s, m/s, m/s²).
