@@ -153,7 +153,7 @@ class RaceScenario:
         )
 
 
-Controller = Callable[[AdaptiveLocalizer, dict[str, Any] | None], None]
+Controller = Callable[[AdaptiveLocalizer, dict[str, Any] | None, int], None]
 
 
 @dataclass
@@ -208,7 +208,8 @@ def run_laps(
     estimated poses (NaN for scans not processed after a failure). ``max_scans`` stops after
     that many scans (a quick check of a track; the lap is then counted as it stands).
 
-    ``controller(localizer, last_stats)`` may call ``set_params`` before each scan. After a
+    ``controller(localizer, last_stats, i)`` may call ``set_params`` before each scan (``i`` the
+    sample index of the scan about to be localized, so ``drive.times[i]`` is its time). After a
     failed lap the localizer is re-created at the next lap's ground-truth start pose (the
     parameters carry over); within a lap it is never corrected."""
     prior = scenario.prior_map()
@@ -255,7 +256,7 @@ def run_laps(
         if lap_state["failure"] is not None and stop_lap_on_failure:
             continue
         if controller is not None:
-            controller(loc, last_stats)
+            controller(loc, last_stats, i)
         params = loc.params
         result: StepResult = loc.step(scan)
         est[i] = result.pose

@@ -1,0 +1,108 @@
+"""A rule-based adaptive front-end: a light configuration, switched to a heavy one while a
+ground-truth-free signal says the scene or the motion is risky.
+
+The baseline a learned controller must beat (issue "the racing paper's result", part C): each
+scan, before it is localized, the rule reads one signal and runs the heavy parameters while the
+signal is past its threshold, and for ``hold_scans`` scans after it last was (hysteresis, so
+the front-end does not flap between two submaps). Signals, none of which reads ground truth:
+
+- ``paper_min_ct``: the smallest translation component of the racing paper's constrainability
+  score c of the previous scan (low = degenerate);
+- ``planar_cx``: the along-heading component of the score formed with every matched point whose
+  map neighbourhood is planar as a point-to-plane pair (``all_planar_diagonal``, eq. 3's
+  normalisation), of the previous scan (low = degenerate);
+- ``imu_accel``: the magnitude of the accelerometer's longitudinal specific force averaged over
+  the last scan period (high = the constant-velocity prediction is wrong);
+- ``none``: never switch (the light configuration as a static baseline).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adaptive_slam.errors import ConfigError
+from adaptive_slam.lidar.localizer import AdaptiveLocalizer
+
+FloatArray = NDArray[np.float64]
+
+SIGNALS = ("none", "paper_min_ct", "planar_cx", "imu_accel")
+
+
+@dataclass
+class RuleSwitcher:
+    """``run_laps`` controller: ``light`` / ``heavy`` parameter sets, the ``signal`` (one of
+    :data:`SIGNALS`), its ``threshold`` and ``hold_scans``. ``imu_times`` (K,) and
+    ``imu_acc_x`` (K,) are the accelerometer's samples (needed for ``imu_accel``);
+    ``scan_times`` (N,) the drive's scan times, indexed by the sample index ``run_laps``
+    passes. Counts the scans run heavy in :attr:`n_heavy`."""
+
+    light: dict[str, float]
+    heavy: dict[str, float]
+    signal: str = "none"
+    threshold: float = 0.0
+    hold_scans: int = 10
+    scan_times: FloatArray | None = None
+    imu_times: FloatArray | None = None
+    imu_acc_x: FloatArray | None = None
+    period_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.signal not in SIGNALS:
+            raise ConfigError(f"signal must be one of {', '.join(SIGNALS)}, got {self.signal!r}")
+        if self.hold_scans < 0:
+            raise ConfigError(f"hold_scans must be >= 0, got {self.hold_scans}")
+        if self.signal == "imu_accel" and (
+            self.imu_times is None or self.imu_acc_x is None or self.scan_times is None
+        ):
+            raise ConfigError("signal imu_accel needs imu_times, imu_acc_x and scan_times")
+        self._since_risky = self.hold_scans + 1
+        self._heavy_now = False
+        self.n_heavy = 0
+        self.n_scans = 0
+        if self.imu_times is not None and self.imu_acc_x is not None:
+            # running sum for window means in O(1) per scan
+            self._cum = np.concatenate([[0.0], np.cumsum(self.imu_acc_x)])
+
+    def value(self, last_stats: dict[str, Any] | None, index: int) -> float:
+        """The signal before scan ``index`` (NaN when it is not available yet)."""
+        if self.signal == "imu_accel":
+            assert self.scan_times is not None and self.imu_times is not None
+            t = float(self.scan_times[index])
+            lo = int(np.searchsorted(self.imu_times, t - self.period_s, side="left"))
+            hi = int(np.searchsorted(self.imu_times, t, side="right"))
+            if hi <= lo:
+                return float("nan")
+            return abs(float(self._cum[hi] - self._cum[lo]) / (hi - lo))
+        if last_stats is None:
+            return float("nan")
+        if self.signal == "paper_min_ct":
+            return float(np.min(np.asarray(last_stats["constrainability"])[3:]))
+        if self.signal == "planar_cx":
+            d = np.asarray(last_stats.get("all_planar_diagonal", np.zeros(6)))[3:]
+            top = float(d.max())
+            return float(d[0] / top) if top > 0 else 0.0
+        return float("nan")
+
+    def risky(self, value: float) -> bool:
+        if not np.isfinite(value) or self.signal == "none":
+            return False
+        if self.signal == "imu_accel":
+            return value > self.threshold
+        return value < self.threshold
+
+    def __call__(
+        self, loc: AdaptiveLocalizer, last_stats: dict[str, Any] | None, index: int
+    ) -> None:
+        self._since_risky = (
+            0 if self.risky(self.value(last_stats, index)) else self._since_risky + 1
+        )
+        heavy = self._since_risky <= self.hold_scans
+        if heavy != self._heavy_now or self.n_scans == 0:
+            loc.set_params(**(self.heavy if heavy else self.light))
+            self._heavy_now = heavy
+        self.n_scans += 1
+        self.n_heavy += int(heavy)

@@ -1,0 +1,92 @@
+"""The rule-based adaptive front-end: each signal, the threshold's direction, the hold
+(hysteresis), the IMU window and bad settings refused."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from adaptive_slam.errors import ConfigError
+from adaptive_slam.lidar.switcher import RuleSwitcher
+
+LIGHT = {"voxel_size_m": 3.0}
+HEAVY = {"voxel_size_m": 1.0}
+
+
+class FakeLocalizer:
+    """Records the parameter sets the rule applies (the real localizer's ``set_params``
+    contract: keyword values, returns the applied ones)."""
+
+    def __init__(self) -> None:
+        self.calls: list[dict[str, float]] = []
+
+    def set_params(self, **values: float) -> dict[str, float]:
+        self.calls.append(values)
+        return values
+
+
+def stats(c: list[float], planar: list[float] | None = None) -> dict[str, Any]:
+    out: dict[str, Any] = {"constrainability": np.array(c)}
+    if planar is not None:
+        out["all_planar_diagonal"] = np.array(planar)
+    return out
+
+
+def test_paper_score_rule_switches_with_hold() -> None:
+    rule = RuleSwitcher(LIGHT, HEAVY, signal="paper_min_ct", threshold=0.3, hold_scans=2)
+    loc = FakeLocalizer()
+    low = stats([1, 1, 1, 0.2, 0.5, 1])
+    high = stats([1, 1, 1, 0.6, 0.5, 1])
+    seq = [None, high, low, high, high, high, high]
+    for i, st in enumerate(seq):
+        rule(loc, st, i)  # type: ignore[arg-type]
+    # light first; heavy from the low scan for it and two more; light again after
+    assert loc.calls == [LIGHT, HEAVY, LIGHT]
+    assert rule.n_heavy == 3 and rule.n_scans == 7
+
+
+def test_planar_rule_reads_the_all_planar_diagonal() -> None:
+    rule = RuleSwitcher(LIGHT, HEAVY, signal="planar_cx", threshold=0.01, hold_scans=0)
+    weak = stats([1] * 6, planar=[5, 5, 5, 0.05, 20, 100])  # c_x = 0.0005
+    strong = stats([1] * 6, planar=[5, 5, 5, 5.0, 20, 100])  # c_x = 0.05
+    assert rule.value(weak, 0) == pytest.approx(0.0005)
+    assert rule.risky(rule.value(weak, 0)) and not rule.risky(rule.value(strong, 0))
+
+
+def test_imu_rule_averages_the_last_scan_period() -> None:
+    imu_t = np.arange(0.0, 2.0, 0.01)
+    acc_x = np.where(imu_t >= 1.0, -12.0, 0.3)  # braking from t = 1 s
+    scans = np.arange(0.0, 2.0, 0.1)
+    rule = RuleSwitcher(
+        LIGHT,
+        HEAVY,
+        signal="imu_accel",
+        threshold=2.0,
+        hold_scans=0,
+        scan_times=scans,
+        imu_times=imu_t,
+        imu_acc_x=acc_x,
+    )
+    assert rule.value(None, 5) == pytest.approx(0.3)
+    assert rule.value(None, 15) == pytest.approx(12.0)
+    loc = FakeLocalizer()
+    for i in range(len(scans)):
+        rule(loc, None, i)
+    assert loc.calls[0] == LIGHT and loc.calls[1] == HEAVY
+    assert rule.n_heavy == len(scans) - 11  # scans 11..19: their window lies in the braking
+
+
+def test_none_never_switches_and_bad_settings_are_refused() -> None:
+    rule = RuleSwitcher(LIGHT, HEAVY, signal="none")
+    loc = FakeLocalizer()
+    for i in range(5):
+        rule(loc, stats([0] * 6), i)
+    assert loc.calls == [LIGHT] and rule.n_heavy == 0
+    with pytest.raises(ConfigError, match="signal must be one of"):
+        RuleSwitcher(LIGHT, HEAVY, signal="eigen")
+    with pytest.raises(ConfigError, match="hold_scans"):
+        RuleSwitcher(LIGHT, HEAVY, signal="none", hold_scans=-1)
+    with pytest.raises(ConfigError, match="imu_accel needs"):
+        RuleSwitcher(LIGHT, HEAVY, signal="imu_accel")
