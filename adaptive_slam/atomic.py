@@ -126,6 +126,19 @@ class OutputSet:
         """Where to write output ``name`` (relative to the set) before the commit."""
         return self.staging / name
 
+    @contextlib.contextmanager
+    def writing(self) -> Iterator[Path]:
+        """A block that writes the outputs into :attr:`staging`: an ``OSError`` there (a full
+        disk, a quota) becomes an :class:`~adaptive_slam.errors.OutputError` naming the file."""
+        try:
+            yield self.staging
+        except OSError as exc:
+            where = Path(exc.filename) if exc.filename else self.staging
+            if where.is_relative_to(self.staging):  # name the output, not the staging folder
+                rel = [p for p in where.relative_to(self.staging).parts if not p.startswith(".")]
+                where = self.out.joinpath(*rel)
+            raise _output_error(where, exc) from None
+
     def discard(self) -> None:
         """Remove the staging directory (the previous set in ``out`` is not touched) and, if
         nothing was committed, the folders that opening the set created."""

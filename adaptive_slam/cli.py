@@ -147,7 +147,8 @@ def cmd_slam2d(args: argparse.Namespace) -> int:
         if viewer is not None:
             run.metrics["n_snapshots"] = viewer.n_snapshots
         _check_processed(run.metrics, cfg)
-        written = write_outputs(run, outputs.staging, reference)
+        with outputs.writing() as staging:
+            written = write_outputs(run, staging, reference)
         committed = outputs.commit()
         paths = {k: committed[p.name] for k, p in written.items()}
         if "snapshots" in committed:
@@ -187,9 +188,16 @@ def _check_processed(metrics: dict[str, Any], cfg: Any) -> None:
 
 def cmd_icp_ab(args: argparse.Namespace) -> int:
     """The paper's A/B experiment: print the per-variant table and write ab_results.json."""
-    from adaptive_slam.atomic import write_json
+    from adaptive_slam.atomic import prepare_output_dir, write_json
+    from adaptive_slam.errors import ConfigError
     from adaptive_slam.icp2d.experiment import ab_experiment, format_ab_table
 
+    if args.repeats < 1:
+        raise ConfigError(f"--repeats: {args.repeats} is out of range; it must be >= 1")
+    if args.seed < 0:
+        raise ConfigError(f"--seed: {args.seed} is out of range; it must be >= 0")
+    if args.out:
+        prepare_output_dir(args.out)  # proven before the experiment runs
     rows = ab_experiment(seed=args.seed, repeats=args.repeats)
     print(format_ab_table(rows))
     if args.out:
@@ -249,11 +257,11 @@ def cmd_localize(args: argparse.Namespace) -> int:
             seed=cfg.seed,
             frontend=cfg.frontend.params,
         )
-        staging = outputs.staging
-        write_rows_csv(staging / "scans.csv", rows)
-        write_trajectories(staging, drive.times, est)
-        write_plots(staging, rows, scenario.track.centre)
-        write_metrics(staging, metrics)
+        with outputs.writing() as staging:
+            write_rows_csv(staging / "scans.csv", rows)
+            write_trajectories(staging, drive.times, est)
+            write_plots(staging, rows, scenario.track.centre)
+            write_metrics(staging, metrics)
         outputs.commit()
     keys = (
         "track",
@@ -298,10 +306,17 @@ def cmd_train(argv: list[str]) -> int:
 
 def cmd_summarize(args: argparse.Namespace) -> int:
     """Write DIR/summary.csv (or --out) from a multirun directory and print the table."""
+    from adaptive_slam.atomic import prepare_output_dir
+    from adaptive_slam.errors import OutputError
     from adaptive_slam.trainers.summarize import format_table, summarize, write_rows
 
+    target = Path(args.out) if args.out else Path(args.dir) / "summary.csv"
+    if target.is_dir():
+        raise OutputError(f"output {target}: is a directory; --out takes the CSV file's path")
+    if args.out or target.parent.is_dir():
+        prepare_output_dir(target.parent)  # proven writable before the jobs are read
     rows = summarize(args.dir)
-    path = write_rows(rows, args.out or Path(args.dir) / "summary.csv")
+    path = write_rows(rows, target)
     print(format_table(rows))
     print(f"wrote {path} ({len(rows)} jobs)")
     return 0
@@ -368,9 +383,17 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except AdaptiveSlamError as exc:
-        print(f"adaptive-slam: error: {exc}", file=sys.stderr)
+    except AdaptiveSlamError as exc:  # every user-caused failure: one line naming the thing
+        print(f"adaptive-slam: error: {_one_line(str(exc))}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"adaptive-slam: {args.command} interrupted; nothing written", file=sys.stderr)
+        return 130
+
+
+def _one_line(message: str) -> str:
+    """``message`` on one line (a Hydra or YAML message can span several)."""
+    return " ".join(part.strip() for part in message.splitlines() if part.strip())
 
 
 if __name__ == "__main__":

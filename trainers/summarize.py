@@ -3,7 +3,9 @@
 A job directory is any folder under ``DIR`` that holds Hydra's ``.hydra/overrides.yaml``; its row
 is the job's command-line overrides (one column per key, e.g. ``reward.w_res``) and its
 ``summary.json`` (flattened: nested entries become ``outer.inner``). A job without a summary (it
-failed or is still running) keeps its overrides and gets ``status`` ``no summary``. The rows are
+failed or is still running) keeps its overrides and gets ``status`` ``no summary``; a job whose
+files cannot be read (not YAML/JSON, not UTF-8, a summary that is not a JSON object) gets a row
+whose ``status`` is ``error: <file>: <reason>``, and the other jobs are still read. The rows are
 written to ``DIR/summary.csv`` (atomically) and printed as an aligned table of the overrides and
 the headline metrics.
 """
@@ -20,7 +22,7 @@ from typing import Any
 import yaml
 
 from adaptive_slam.atomic import atomic_open
-from adaptive_slam.errors import ConfigError, InputFormatError
+from adaptive_slam.errors import AdaptiveSlamError, ConfigError, InputFormatError
 
 from .run_logger import flatten_row
 
@@ -56,7 +58,7 @@ def read_job(job_dir: Path, root: Path) -> dict[str, Any]:
     ``key=value`` strings), one column per overridden key, then the flattened summary."""
     overrides_path = job_dir / ".hydra" / "overrides.yaml"
     try:
-        overrides = yaml.safe_load(overrides_path.read_text()) or []
+        overrides = yaml.safe_load(_read_text(overrides_path)) or []
     except yaml.YAMLError as exc:
         raise InputFormatError(overrides_path, None, f"not YAML: {exc}") from None
     if not isinstance(overrides, list):
@@ -70,15 +72,35 @@ def read_job(job_dir: Path, root: Path) -> dict[str, Any]:
     summary: dict[str, Any] = {}
     if summary_path.exists():
         try:
-            summary = json.loads(summary_path.read_text())
+            summary = json.loads(_read_text(summary_path))
         except json.JSONDecodeError as exc:
             raise InputFormatError(summary_path, exc.lineno, exc.msg) from None
+        if not isinstance(summary, dict):
+            kind = type(summary).__name__
+            raise InputFormatError(summary_path, None, f"expected a JSON object, got a {kind}")
     else:
         row["status"] = "no summary"
     parsed = dict(_parse_override(str(o)) for o in overrides)
     row.update(parsed)
     row.update({k: v for k, v in flatten_row(summary).items() if k not in parsed})
     return row
+
+
+def _read_text(path: Path) -> str:
+    """The UTF-8 text of ``path``; unreadable or not UTF-8 raises :class:`InputFormatError`."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        reason = f"not UTF-8 text ({exc.reason} at byte {exc.start})"
+        raise InputFormatError(path, None, reason) from None
+    except OSError as exc:
+        raise InputFormatError(path, None, f"cannot read: {exc.strerror or exc}") from None
+
+
+def error_row(job_dir: Path, root: Path, exc: Exception) -> dict[str, Any]:
+    """The row of a job that cannot be read: its ``status`` is ``error: <what is wrong>``."""
+    job = str(job_dir.relative_to(root)) or "."
+    return {"job": job, "status": f"error: {exc}", "overrides": []}
 
 
 def _job_sort_key(path: Path, root: Path) -> tuple[tuple[int, int | str], ...]:
@@ -97,7 +119,13 @@ def summarize(multirun_dir: str | Path) -> list[dict[str, Any]]:
     )
     if not jobs:
         raise ConfigError(f"summarize: no Hydra job under {root} (no .hydra/overrides.yaml)")
-    return [read_job(job, root) for job in jobs]
+    rows = []
+    for job in jobs:  # a bad job is reported in its row; the others are still read
+        try:
+            rows.append(read_job(job, root))
+        except AdaptiveSlamError as exc:
+            rows.append(error_row(job, root, exc))
+    return rows
 
 
 def _columns(rows: Sequence[dict[str, Any]]) -> list[str]:
