@@ -312,13 +312,13 @@ class RunLogger:
         episodes = [
             r
             for r in old[self.episodes_path]
-            if int(r.get("complete", 1)) == 1 and _row_step(r, "end_step") <= step
+            if r.get("complete") != 0 and _row_step(r, "end_step") <= step
         ]
         stale = (
             len(steps) < len(old[self.steps_path])
             or len(updates) < len(old[self.updates_path])
             or any(
-                _row_step(r, "end_step") > step and int(r.get("complete", 1)) == 1
+                _row_step(r, "end_step") > step and r.get("complete") != 0
                 for r in old[self.episodes_path]
             )
         )
@@ -488,6 +488,8 @@ def _episode_slices(
 
 
 def _parse_cell(text: str) -> Scalar:
+    if not text:
+        return text
     try:
         return int(text)
     except ValueError:
@@ -499,12 +501,13 @@ def _parse_cell(text: str) -> Scalar:
 
 
 def _read_csv(path: Path) -> list[dict[str, Scalar]]:
-    """The rows :func:`_write_csv` wrote, numbers parsed back (an empty cell: no such key)."""
+    """The rows :func:`_write_csv` wrote, numbers parsed back (empty cells stay ``""``, so
+    writing the rows again gives the same file)."""
     if not path.is_file():
         return []
     with open(path, newline="") as handle:
         return [
-            {k: _parse_cell(v) for k, v in row.items() if v not in ("", None) and k is not None}
+            {k: _parse_cell(v or "") for k, v in row.items() if k is not None}
             for row in csv.DictReader(handle)
         ]
 
