@@ -75,7 +75,7 @@ def read_calib_tr(path: str | Path) -> FloatArray | None:
     A ``Tr:`` line without 12 numbers raises ``InputFormatError`` naming file and line.
     """
     path = Path(path)
-    with open(path) as handle:
+    with open(path, encoding="utf-8", errors="replace", newline="\n") as handle:
         for lineno, line in enumerate(handle, start=1):
             key, _, rest = line.partition(":")
             if key.strip() != "Tr":

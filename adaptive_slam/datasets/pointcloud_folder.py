@@ -87,7 +87,12 @@ def read_point_cloud_file(path: str | Path) -> tuple[FloatArray, NDArray[np.floa
     # Open3D reports failures as warnings and returns an empty (or partial) cloud: silence the
     # warning and compare with the header's count instead
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-        cloud = o3d.t.io.read_point_cloud(path)
+        try:
+            cloud = o3d.t.io.read_point_cloud(path)
+        except RuntimeError as exc:  # Open3D refuses a header (e.g. a field size of 0)
+            text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))  # no colour codes
+            reason = " ".join(text.split(": ", 1)[-1].split())  # no source location
+            raise InputFormatError(path, None, f"Open3D cannot read it: {reason}") from None
     fields = cloud.point
     n_read = len(fields.positions) if "positions" in fields else 0
     if n_read != declared:

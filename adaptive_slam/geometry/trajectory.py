@@ -76,12 +76,13 @@ def write_kitti(path: str | Path, trajectory: Trajectory2D) -> None:
 
 def load_numeric_rows(path: Path, widths: tuple[int, ...], what: str) -> NDArray[np.float64]:
     """All numeric rows of a whitespace (or comma) separated file whose width is one of ``widths``;
-    blank and ``#`` lines are skipped; every malformed line raises naming file and line."""
+    blank and ``#`` lines are skipped; every malformed line raises naming file and line (bytes
+    that are not UTF-8 are replaced, so they fail the numeric parse of their line)."""
     if not path.is_file():
         raise InputFormatError(path, None, "file not found")
     rows: list[list[float]] = []
     width: int | None = None
-    with open(path) as handle:
+    with open(path, encoding="utf-8", errors="replace", newline="\n") as handle:
         for lineno, line in enumerate(handle, start=1):
             text = line.strip()
             if not text or text.startswith("#"):
