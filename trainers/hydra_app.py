@@ -133,14 +133,19 @@ _NOT_A_RUN = {
 }
 
 
+#: Lines of Hydra's / OmegaConf's messages that :func:`_one_line` leaves out (the `+key` hint
+#: would only lead to check_keys' refusal).
+_NOISE = ("object_type=", "reference_type=", "To append to your config use")
+
+
 def _one_line(exc: BaseException) -> str:
     """Hydra's / OmegaConf's multi-line message (and its cause's) as one line."""
     parts: list[str] = []
     seen: BaseException | None = exc
     while seen is not None and len(parts) < 3:
         for line in str(seen).splitlines():
-            line = line.strip()
-            if line and line not in parts and not line.startswith("object_type="):
+            line = line.strip().rstrip(".")
+            if line and line not in parts and not line.startswith(_NOISE):
                 parts.append(line)
         seen = seen.__cause__
     return "; ".join(parts) if parts else type(exc).__name__
