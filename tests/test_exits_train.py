@@ -29,7 +29,14 @@ from typing import Any
 
 import pytest
 import torch
-from adaptive_slam.trainers import OnlineSacTrainer, PpoTrainer, RunLogger, builders, schemas
+from adaptive_slam.trainers import (
+    OnlineSacTrainer,
+    PpoTrainer,
+    RunLogger,
+    StaticController,
+    builders,
+    schemas,
+)
 from adaptive_slam.trainers.checkpoint import (
     FORMAT_VERSION,
     load_state,
@@ -323,6 +330,31 @@ def test_point10_signal_writes_last_checkpoint_and_summary(
     assert summary["total_steps"] == 13 and len(_rows(run / "steps.csv")) == 13
     assert load_state(run / "checkpoints" / "last")["counters"]["total_steps"] == 13
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+
+
+def test_point10_signal_stops_a_static_run_with_its_summary(
+    tmp_path: Path, capsys: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls = []
+    original = StaticController.act
+
+    def act(self: StaticController, td: Any) -> Any:
+        calls.append(1)
+        out = original(self, td)
+        if len(calls) == 5:
+            os.kill(os.getpid(), signal.SIGINT)
+        return out
+
+    monkeypatch.setattr(StaticController, "act", act)
+    run = tmp_path / "run"
+    assert _train(run, "controller=static", "trainer.total_steps=1000") == 130
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.strip().splitlines() == [
+        "adaptive-slam train: stopped by SIGINT: summary.json marked interrupted"
+    ]
+    summary = _summary(run)
+    assert summary["interrupted"] is True and summary["steps"] == 5 == len(calls)
 
 
 def test_point10_keep_checkpoints_prunes(tmp_path: Path) -> None:

@@ -19,6 +19,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import step_mdp
 
 from .run_logger import RunLogger, env_last_info, step_row
+from .signals import StopOnSignal
 
 __all__ = ["Controller", "StaticController", "run_controller", "run_static"]
 
@@ -61,14 +62,32 @@ def run_controller(
     """Step ``env`` ``total_steps`` times (or until ``max_episodes`` episodes ended, when
     positive) with ``controller``, resetting at episode ends, logging
     every step (the env's ``last_info``) and episode to ``logger``, which is closed with the
-    summary. Returns the summary (the logger's when given, else the loop's own totals)."""
+    summary. A SIGINT / SIGTERM ends the loop after the current step (the summary's
+    ``"interrupted"`` and ``"signal"``; there is no checkpoint to write). Returns the summary (the
+    logger's when given, else the loop's own totals)."""
+    with StopOnSignal() as stopper:
+        return _run_controller(
+            env, controller, total_steps, logger, on_step, summary_extra, max_episodes, stopper
+        )
+
+
+def _run_controller(
+    env: EnvBase,
+    controller: Controller,
+    total_steps: int,
+    logger: RunLogger | None,
+    on_step: Callable[[int], None] | None,
+    summary_extra: dict[str, Any] | None,
+    max_episodes: int,
+    stopper: StopOnSignal,
+) -> dict[str, Any]:
     t0 = time.perf_counter()
     td: TensorDictBase | None = None
     episodes = episode_steps = 0
     rewards: list[float] = []
     steps = 0
     for step in range(1, total_steps + 1):
-        if max_episodes > 0 and episodes >= max_episodes:
+        if (max_episodes > 0 and episodes >= max_episodes) or stopper.stopped:
             break
         steps = step
         if td is None:
@@ -109,8 +128,11 @@ def run_controller(
         "env_steps_per_s": steps / wall if wall > 0 else math.nan,
         "run_wall_time_s": wall,
         "grad_steps": 0,
+        "interrupted": stopper.stopped,
         **(summary_extra or {}),
     }
+    if stopper.name is not None:
+        summary["signal"] = stopper.name
     base = getattr(env, "base_env", env)
     pipeline = getattr(base, "pipeline", None)
     if pipeline is not None and hasattr(pipeline, "params"):
