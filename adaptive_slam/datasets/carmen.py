@@ -29,7 +29,7 @@ from __future__ import annotations
 import gzip
 import math
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -94,6 +94,36 @@ def open_text(path: str | Path) -> IO[str]:
     if magic == _GZIP_MAGIC:
         return gzip.open(path, "rt", encoding="utf-8", errors="replace", newline="\n")
     return open(path, encoding="utf-8", errors="replace", newline="\n")
+
+
+class checked_text:  # noqa: N801 (used like open())
+    """``with checked_text(path) as lines:`` — :func:`open_text`'s lines, with a file that cannot
+    be read or decompressed (a damaged gzip, an I/O error) raising :class:`InputFormatError`
+    naming the file and the line it stopped at."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.lineno = 0
+
+    def __enter__(self) -> Iterator[str]:
+        try:
+            self._handle = open_text(self.path)
+        except OSError as exc:
+            raise InputFormatError(self.path, None, f"cannot open ({exc})") from None
+        return self._lines()
+
+    def __exit__(self, *exc: object) -> None:
+        self._handle.close()
+
+    def _lines(self) -> Iterator[str]:
+        try:
+            for line in self._handle:
+                self.lineno += 1
+                yield line
+        except (OSError, EOFError, zlib.error) as exc:
+            raise InputFormatError(
+                self.path, self.lineno + 1, f"cannot read the file ({exc})"
+            ) from None
 
 
 def _floats(tokens: list[str], what: str) -> FloatArray:

@@ -89,7 +89,8 @@ def read_point_cloud_file(path: str | Path) -> tuple[FloatArray, NDArray[np.floa
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         try:
             cloud = o3d.t.io.read_point_cloud(path)
-        except RuntimeError as exc:  # Open3D refuses a header (e.g. a field size of 0)
+        except (RuntimeError, ValueError) as exc:  # Open3D refuses a header (a field size of
+            # 0) or cannot decode it (a header that is not UTF-8)
             text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))  # no colour codes
             reason = " ".join(text.split(": ", 1)[-1].split())  # no source location
             raise InputFormatError(path, None, f"Open3D cannot read it: {reason}") from None

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive_slam.atomic import atomic_open
-from adaptive_slam.datasets.carmen import open_text
+from adaptive_slam.datasets.carmen import checked_text
 from adaptive_slam.errors import InputFormatError
 
 
@@ -51,7 +51,7 @@ def read_relations(path: str | Path) -> Relations:
     if not path.is_file():
         raise InputFormatError(path, None, "file not found")
     rows: list[list[float]] = []
-    with open_text(path) as handle:
+    with checked_text(path) as handle:
         for lineno, line in enumerate(handle, start=1):
             text = line.strip()
             if not text or text.startswith("#"):

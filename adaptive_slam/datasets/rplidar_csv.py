@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from adaptive_slam.datasets.carmen import open_text
+from adaptive_slam.datasets.carmen import checked_text
 from adaptive_slam.datasets.log import ScanLog
 from adaptive_slam.datasets.scan import LaserScan
 from adaptive_slam.errors import InputFormatError
@@ -172,7 +172,7 @@ def read_rplidar_csv(path: str | Path, *, lenient: bool = False) -> ScanLog:
     current_id: str | None = None
     n_malformed = 0
     n_rows = 0
-    with open_text(path) as handle:
+    with checked_text(path) as handle:
         for lineno, line in enumerate(handle, start=1):
             text = line.strip()
             if not text or text.startswith("#"):
