@@ -2,6 +2,8 @@
 # them against the track's prior map with a static front-end configuration (`--params NAME` ==
 # `frontend=NAME`, a file of conf/frontend/). Any key can be overridden as `key=value`, e.g.
 # `frontend.params.voxel_size_m=2.0 scenario.drive.v_max_mps=40`.
+# Every key, type and numeric range is checked against
+# adaptive_slam.lidar.localize_config.LocalizeCommandConfig before any work.
 defaults:
   - frontend: initial_tuned
   - _self_
@@ -9,7 +11,7 @@ laps: 1
 seed: 0
 out: outputs/localize
 progress: true
-max_scans: null             # stop after this many scans (a quick check of a track)
+max_scans: null             # stop after this many scans (>= 1; a quick check of a track)
 stop_lap_on_failure: true   # a failed lap is not localized further (re-initialised next lap)
 map_cache: null             # prior-map cache folder (default $ADAPTIVE_SLAM_CACHE or ~/.cache/adaptive-slam/maps)
 # the scenario tree mirrors adaptive_slam.lidar.race.ScenarioConfig (a test checks it)

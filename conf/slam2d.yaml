@@ -1,6 +1,7 @@
 # Hydra primary config of `adaptive-slam slam2d`. Every flag of the command maps to one key here
 # (`--mode scan2scan` == `slam.tracking.mode=scan2scan`); any key can be overridden on the command
-# line as `key=value`. Keys and types are checked against adaptive_slam.slam2d.config.Slam2DConfig.
+# line as `key=value`. Every key, type and numeric range (each number has its domain) is checked
+# against adaptive_slam.slam2d.config.Slam2DCommandConfig before any work; a new key (+key=1) too.
 log: sim:hallway        # CARMEN log (.log/.gz), RPLIDAR CSV or folder, or sim:hallway / sim:room
 out: outputs/slam2d
 reference: null         # TUM/KITTI file, a log with pose fields, or "log" (the input's pose fields)

@@ -79,7 +79,8 @@ def rplidar_seeds() -> list[bytes]:
     rows = ["angle,distance,quality,scan_id"]
     rows += [f"{a:.3f},{1000 + 10 * i:.1f},47,{i // 10}" for i, a in enumerate(range(0, 360, 18))]
     plain = [f"{a:.3f},{1500.0 + a:.1f},15" for a in range(0, 360, 30)]
-    return [("\n".join(rows) + "\n").encode(), ("\n".join(plain) + "\n").encode()]
+    text = ("\n".join(rows) + "\n").encode()
+    return [text, ("\n".join(plain) + "\n").encode(), gzip.compress(text, mtime=0)]
 
 
 def relations_seeds() -> list[bytes]:
@@ -88,7 +89,8 @@ def relations_seeds() -> list[bytes]:
         "1002350501.456 1002350503.001 1.0023 0.2021 0 0 0 -0.1",
         "1002350503.001 1002350503.901 -0.3 0.01 0 0 0 3.1",
     ]
-    seeds = [("\n".join(lines) + "\n").encode()]
+    text = ("\n".join(lines) + "\n").encode()
+    seeds = [text, gzip.compress(text, mtime=0)]
     real = sorted((SHARED / "relations").glob("*")) if (SHARED / "relations").is_dir() else []
     if real:
         with open(real[0], encoding="utf-8", errors="replace") as fh:

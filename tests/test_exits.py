@@ -445,3 +445,18 @@ def test_point10_out_of_range_beams_in_metrics(
     assert expected > 0
     assert metrics["n_out_of_range_beams"] == expected
     assert metrics["n_low_quality_beams"] == 0
+
+
+def test_point10_command_schemas_cover_the_whole_yaml() -> None:
+    """Every top-level key of conf/slam2d.yaml and conf/localize.yaml is a field of its command
+    schema (so a new one is refused), and slam2d's YAML spells out the schema's defaults."""
+    from adaptive_slam.cli import _compose
+    from adaptive_slam.config_build import build_dataclass
+    from adaptive_slam.lidar.localize_config import LocalizeCommandConfig
+    from adaptive_slam.slam2d.config import Slam2DCommandConfig
+
+    slam2d = build_dataclass(Slam2DCommandConfig, _compose("slam2d", []))
+    assert slam2d == Slam2DCommandConfig()
+    localize = build_dataclass(LocalizeCommandConfig, _compose("localize", []))
+    assert localize.scenario == LocalizeCommandConfig().scenario
+    assert localize.frontend.params["max_range_m"] == 40.0  # initial_tuned
