@@ -109,7 +109,8 @@ class OutputSet:
 
     def _make_temp_dir(self, what: str) -> Path:
         try:
-            return Path(tempfile.mkdtemp(prefix=f".{self.out.name}.{what}.", dir=self.out.parent))
+            beside = self.out.absolute()
+            return Path(tempfile.mkdtemp(prefix=f".{beside.name}.{what}.", dir=beside.parent))
         except OSError:
             try:
                 return Path(tempfile.mkdtemp(prefix=f".{what}.", dir=self.out))
