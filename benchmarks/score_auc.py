@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         keep = lab["keep"]
         subsets = {"": keep}
         if args.accelerating and "accel_mps2" in d:
-            subsets[" |a|>1"] = keep & (np.abs(d["accel_mps2"]) > 1.0)
+            subsets[" a>1"] = keep & (np.abs(d["accel_mps2"]) > 1.0)
         name = run.name if run.is_dir() else run.parent.name
         for sub, m in subsets.items():
             for lname in ("grow", "fail"):
@@ -144,18 +144,18 @@ def main(argv: list[str] | None = None) -> int:
                 cols.append(col)
                 for sname, v in sig.items():
                     results.setdefault(sname, {})[col] = auc(v[m], lab[lname][m])
-                    pooled.setdefault(f"{sname}|{sub}|{lname}", []).append(
+                    pooled.setdefault(f"{sname}\t{sub}\t{lname}", []).append(
                         np.stack([v[m], lab[lname][m].astype(float)], axis=1)
                     )
     if len(args.runs) > 1:
-        for sub in sorted({k.split("|")[1] for k in pooled}):
+        for sub in sorted({k.split("\t")[1] for k in pooled}):
             for lname in ("grow", "fail"):
                 first = next(iter(results))
-                stack = np.concatenate(pooled[f"{first}|{sub}|{lname}"])
+                stack = np.concatenate(pooled[f"{first}\t{sub}\t{lname}"])
                 col = f"pooled{sub} {lname} ({int(stack[:, 1].sum())}/{len(stack)})"
                 cols.append(col)
                 for sname in results:
-                    st = np.concatenate(pooled[f"{sname}|{sub}|{lname}"])
+                    st = np.concatenate(pooled[f"{sname}\t{sub}\t{lname}"])
                     results[sname][col] = auc(st[:, 0], st[:, 1] > 0.5)
     out = sys.stdout
     out.write("| signal | " + " | ".join(cols) + " |\n")
