@@ -158,7 +158,11 @@ class OutputSet:
             return []
         if not isinstance(names, list):
             return []
-        return [n for n in names if isinstance(n, str) and n and Path(n).name == n]
+        return [
+            n
+            for n in names
+            if isinstance(n, str) and n not in ("", ".", "..", MANIFEST) and Path(n).name == n
+        ]
 
     def commit(self) -> dict[str, Path]:
         """Move the staged files into ``out`` (see the class docstring); their final paths."""
@@ -173,7 +177,7 @@ class OutputSet:
 
                 kind = "a directory" if dst.is_dir() else "a file"
                 raise OutputError(f"output {dst}: is {kind}; cannot replace it with the new one")
-        old = [n for n in dict.fromkeys([self.last, MANIFEST, *names, *self._previous()])]
+        old = list(dict.fromkeys([self.last, MANIFEST, *names, *self._previous()]))
         backup = self._make_temp_dir("previous")
         moved_aside: list[str] = []
         moved_in: list[str] = []
@@ -183,14 +187,17 @@ class OutputSet:
                     os.replace(self.out / name, backup / name)
                     moved_aside.append(name)
             for name in names:
+                if name == names[-1]:  # the manifest of the new set, before its last file
+                    with atomic_open(self.out / MANIFEST) as handle:
+                        json.dump(names, handle)
                 os.replace(self.staging / name, self.out / name)
                 moved_in.append(name)
-            with atomic_open(self.out / MANIFEST) as handle:
-                json.dump(names, handle)
         except OSError as exc:
             for name in reversed(moved_in):
                 with contextlib.suppress(OSError):
                     os.replace(self.out / name, self.staging / name)
+            with contextlib.suppress(OSError):
+                os.unlink(self.out / MANIFEST)  # the new set's; the previous one comes back
             for name in reversed(moved_aside):
                 with contextlib.suppress(OSError):
                     os.replace(backup / name, self.out / name)
