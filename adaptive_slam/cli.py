@@ -325,6 +325,9 @@ def cmd_summarize(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``adaptive-slam`` command."""
     parser = argparse.ArgumentParser(prog="adaptive-slam", description=__doc__.split("\n")[0])
+    from adaptive_slam import __version__
+
+    parser.add_argument("--version", action="version", version=f"adaptive-slam {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("slam2d", help="2D ICP SLAM on a laser log")
     p.add_argument("--log", help="CARMEN log (.log/.gz), RPLIDAR CSV or folder, or sim:hallway")
