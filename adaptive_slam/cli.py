@@ -284,20 +284,20 @@ def cmd_train(argv: list[str]) -> int:
     """Run the Hydra app of ``adaptive-slam train`` with ``argv`` as its command line: a config
     error of a single run is one line and exit 2 before Hydra starts (``precheck``), a run error
     exit 2, a run stopped by SIGINT / SIGTERM 130 / 143 (after its final checkpoint)."""
-    from adaptive_slam.trainers.hydra_app import precheck, train_main
-
-    error = precheck(argv)
-    if error is not None:
-        print(f"adaptive-slam train: error: {error}", file=sys.stderr)
-        return 2
     saved = sys.argv
-    sys.argv = ["adaptive-slam train", *argv]
     try:
+        from adaptive_slam.trainers.hydra_app import precheck, train_main
+
+        error = precheck(argv)
+        if error is not None:
+            print(f"adaptive-slam train: error: {error}", file=sys.stderr)
+            return 2
+        sys.argv = ["adaptive-slam train", *argv]
         train_main()
     except SystemExit as exc:  # the app exits 2 on a run error, 130 / 143 on a signal
         return exc.code if isinstance(exc.code, int) else 1
-    except KeyboardInterrupt:  # before the loop's handlers were set, or a second SIGINT
-        print("adaptive-slam train: interrupted", file=sys.stderr)
+    except KeyboardInterrupt:  # before the loop set its handlers (imports, the env), or twice
+        print("adaptive-slam train: interrupted; no final checkpoint written", file=sys.stderr)
         return 130
     finally:
         sys.argv = saved

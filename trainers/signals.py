@@ -3,8 +3,9 @@
 :class:`StopOnSignal` replaces the two handlers while a loop runs: the first signal only records
 itself (:attr:`StopOnSignal.signum`), so the loop finishes its current step, writes its final
 checkpoint and summary and returns; a second one raises :class:`KeyboardInterrupt` (a user who
-insists). The previous handlers come back on exit. Outside the main thread (a launcher's worker)
-handlers cannot be set, and it does nothing.
+insists). The previous handlers come back on exit. A signal the process ignores (``nohup``, a
+background job of a shell) stays ignored. Outside the main thread (a launcher's worker) handlers
+cannot be set, and it does nothing.
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ class StopOnSignal:
     def __enter__(self) -> StopOnSignal:
         if threading.current_thread() is threading.main_thread():
             for sig in SIGNALS:
+                if signal.getsignal(sig) is signal.SIG_IGN:
+                    continue  # ignored on purpose (nohup, a background job): leave it so
                 self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
