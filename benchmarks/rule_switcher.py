@@ -38,14 +38,22 @@ def compose_localize(overrides: list[str]) -> Any:
 
 
 def run_rule(
-    track: str, rule: str, laps: int, seed: int, light: str, heavy: str, out: Path, force: bool
+    track: str,
+    rule: str,
+    laps: int,
+    seed: int,
+    light: str,
+    heavy: str,
+    out: Path,
+    force: bool,
+    rate_limited: bool = False,
 ) -> dict[str, Any]:
     from adaptive_slam.lidar.race import RaceScenario, run_laps
     from adaptive_slam.lidar.report import lap_metrics, write_rows_csv
     from adaptive_slam.lidar.switcher import RuleSwitcher
     from adaptive_slam.sim.imu import simulate_imu
 
-    folder = out / f"{track}-{rule.replace(':', '_')}"
+    folder = out / f"{track}-{rule.replace(':', '_')}{'-rl' if rate_limited else ''}"
     metrics_path = folder / "metrics.json"
     if metrics_path.exists() and not force:
         return dict(json.loads(metrics_path.read_text()))
@@ -67,6 +75,7 @@ def run_rule(
             scan_times=drive.times,
             imu_times=imu.times,
             imu_acc_x=imu.acc[:, 0],
+            rate_limited=rate_limited,
         )
     t0 = time.perf_counter()
     rows, records, _, _ = run_laps(
@@ -76,7 +85,7 @@ def run_rule(
     fails = [r.first_failure_m for r in records if r.failed and r.first_failure_m is not None]
     metrics.update(
         track=track,
-        rule=rule,
+        rule=rule + (" (rate-limited)" if rate_limited else ""),
         wall_s=time.perf_counter() - t0,
         heavy_share=(controller.n_heavy / max(controller.n_scans, 1)) if controller else 1.0,
         median_failure_m=float(np.median(fails)) if fails else None,
@@ -97,6 +106,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rules", nargs="+", default=["none", "static_heavy", "imu_accel:1.5"])
     ap.add_argument("--out", type=Path, default=Path("outputs/switcher"))
     ap.add_argument("--force", action="store_true")
+    ap.add_argument(
+        "--rate-limited",
+        action="store_true",
+        help="move parameters by at most one action step per scan (the env's action space)",
+    )
     args = ap.parse_args(argv)
     lines = [
         "| track | rule | failed laps | median failure [m] | compute [model ms] | heavy share | "
@@ -105,17 +119,25 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for rule in args.rules:
         m = run_rule(
-            args.track, rule, args.laps, args.seed, args.light, args.heavy, args.out, args.force
+            args.track,
+            rule,
+            args.laps,
+            args.seed,
+            args.light,
+            args.heavy,
+            args.out,
+            args.force,
+            args.rate_limited,
         )
         med = m.get("median_failure_m")
         lines.append(
-            f"| {args.track} | {rule} | {m['failed_laps']}/{m['laps']} | "
+            f"| {args.track} | {m['rule']} | {m['failed_laps']}/{m['laps']} | "
             f"{'—' if med is None else f'{med:.0f}'} | {m['compute_cost_mean']:.1f} | "
             f"{m['heavy_share']:.2f} | {m['n_scans']} | {m['wall_s']:.0f} |"
         )
         print(lines[-1], flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / f"table_{args.track}.md").write_text("\n".join(lines) + "\n")
+    (args.out / f"table_{args.track}{'-rl' if args.rate_limited else ''}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 

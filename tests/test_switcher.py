@@ -90,3 +90,33 @@ def test_none_never_switches_and_bad_settings_are_refused() -> None:
         RuleSwitcher(LIGHT, HEAVY, signal="none", hold_scans=-1)
     with pytest.raises(ConfigError, match="imu_accel needs"):
         RuleSwitcher(LIGHT, HEAVY, signal="imu_accel")
+
+
+class ParamsLocalizer(FakeLocalizer):
+    def __init__(self) -> None:
+        super().__init__()
+        self.params: dict[str, float] = {}
+
+    def set_params(self, **values: float) -> dict[str, float]:
+        self.params.update(values)
+        return super().set_params(**values)
+
+
+def test_rate_limited_moves_one_step_per_scan() -> None:
+    light = {"voxel_size_m": 3.0, "max_range_m": 40.0}
+    heavy = {"voxel_size_m": 1.0, "max_range_m": 120.0}
+    rule = RuleSwitcher(
+        light, heavy, signal="paper_min_ct", threshold=0.5, hold_scans=100, rate_limited=True
+    )
+    loc = ParamsLocalizer()
+    low = stats([1, 1, 1, 0.1, 1, 1])
+    rule(loc, None, 0)  # type: ignore[arg-type]
+    assert loc.params == light
+    for i in range(1, 5):
+        rule(loc, low, i)  # type: ignore[arg-type]
+    # four scans toward heavy: voxel steps 0.25, range steps 5 m (PARAM_SPACE)
+    assert loc.params["voxel_size_m"] == pytest.approx(2.0)
+    assert loc.params["max_range_m"] == pytest.approx(60.0)
+    for i in range(5, 40):
+        rule(loc, low, i)  # type: ignore[arg-type]
+    assert loc.params == pytest.approx(heavy)

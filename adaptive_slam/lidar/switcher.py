@@ -14,6 +14,10 @@ the front-end does not flap between two submaps). Signals, none of which reads g
 - ``imu_accel``: the magnitude of the accelerometer's longitudinal specific force averaged over
   the last scan period (high = the constant-velocity prediction is wrong);
 - ``none``: never switch (the light configuration as a static baseline).
+
+With ``rate_limited`` the parameters move toward the chosen set by at most one step of their
+:data:`~adaptive_slam.lidar.localizer.PARAM_SPACE` entry per scan — the racing paper's bounded
+incremental action space, which a learned controller acting through the env also has.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive_slam.errors import ConfigError
-from adaptive_slam.lidar.localizer import AdaptiveLocalizer
+from adaptive_slam.lidar.localizer import PARAM_SPACE, AdaptiveLocalizer
 
 FloatArray = NDArray[np.float64]
 
@@ -49,6 +53,7 @@ class RuleSwitcher:
     imu_times: FloatArray | None = None
     imu_acc_x: FloatArray | None = None
     period_s: float = 0.1
+    rate_limited: bool = False
 
     def __post_init__(self) -> None:
         if self.signal not in SIGNALS:
@@ -101,8 +106,22 @@ class RuleSwitcher:
             0 if self.risky(self.value(last_stats, index)) else self._since_risky + 1
         )
         heavy = self._since_risky <= self.hold_scans
-        if heavy != self._heavy_now or self.n_scans == 0:
-            loc.set_params(**(self.heavy if heavy else self.light))
-            self._heavy_now = heavy
+        target = self.heavy if heavy else self.light
+        if self.rate_limited:
+            if self.n_scans == 0:
+                loc.set_params(**self.light)
+            else:
+                current = loc.params
+                moves = {}
+                for spec in PARAM_SPACE:
+                    if spec.name in target:
+                        delta = float(target[spec.name]) - float(current[spec.name])
+                        moves[spec.name] = current[spec.name] + float(
+                            np.clip(delta, -spec.step, spec.step)
+                        )
+                loc.set_params(**moves)
+        elif heavy != self._heavy_now or self.n_scans == 0:
+            loc.set_params(**target)
+        self._heavy_now = heavy
         self.n_scans += 1
         self.n_heavy += int(heavy)
