@@ -137,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(lines[-1], flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / f"table_{args.track}{'-rl' if args.rate_limited else ''}.md").write_text("\n".join(lines) + "\n")
+    suffix = "-rl" if args.rate_limited else ""
+    (args.out / f"table_{args.track}{suffix}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 
