@@ -6,12 +6,15 @@ to separate what the networks cost from what ``OnlineSacTrainer`` (TorchRL ``SAC
 critics, spectral norm) adds. One thread. Usage::
 
     python benchmarks/sac_floor.py [--steps 200]
+
+``benchmarks/sac_speed.py`` times this floor and ``OnlineSacTrainer.update`` in one run.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 import torch
 from torch import nn
@@ -30,12 +33,9 @@ def sample(actor: nn.Module, obs: torch.Tensor) -> torch.Tensor:
     return torch.tanh(mu + log_std.clamp(-5, 2).exp() * torch.randn_like(mu))
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--steps", type=int, default=200)
-    args = parser.parse_args()
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
+def floor_step(seed: int = 0) -> Callable[[], None]:
+    """One plain-torch SAC gradient step on a fixed random batch (the floor), as a closure."""
+    torch.manual_seed(seed)
     actor, q1, q2 = mlp(OBS, 2 * ACT), mlp(OBS + ACT, 1), mlp(OBS + ACT, 1)
     t1, t2 = mlp(OBS + ACT, 1), mlp(OBS + ACT, 1)
     critics = [*q1.parameters(), *q2.parameters()]
@@ -59,6 +59,15 @@ def main() -> None:
             for p, tp in zip(critics, targets, strict=True):
                 tp.lerp_(p, 0.005)
 
+    return step
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--steps", type=int, default=200)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    step = floor_step()
     for _ in range(10):
         step()
     start = time.perf_counter()

@@ -20,7 +20,6 @@ holds ``batch_size`` transitions (with ``"zero"`` it waits for the end of the wa
 
 from __future__ import annotations
 
-import copy
 import logging
 import math
 import threading
@@ -57,6 +56,7 @@ from .checkpoint import (
     save_state,
 )
 from .run_logger import RunLogger, env_last_info, step_row
+from .sac_fast import PlainSacLoss
 from .signals import StopOnSignal
 
 __all__ = ["OnlineSacTrainer", "SacConfig"]
@@ -72,6 +72,19 @@ TRANSITION_KEYS: tuple[Any, ...] = (
     ("next", "done"),
     ("next", "terminated"),
 )
+
+
+#: What a gradient step reads from a sampled batch, in :class:`PlainSacLoss`'s argument order.
+BATCH_KEYS: tuple[Any, ...] = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "terminated"),
+)
+
+#: The statistics of one gradient step (``update`` returns their means).
+_STATS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
 
 
 @dataclass
@@ -166,7 +179,9 @@ class OnlineSacTrainer:
 
     Networks: ``SacActor`` (``TanhNormal`` inside the action bounds) and two independently
     initialised ``QCritic``s given to ``SACLoss`` as a list (clipped double-Q, target copies of
-    both, updated by ``SoftUpdate`` after every gradient step), all spectrally normalised. The
+    both, updated by ``SoftUpdate`` after every gradient step), all spectrally normalised; a
+    gradient step computes that loss with :class:`~.sac_fast.PlainSacLoss` (the same math on the
+    same tensors without the tensordict/vmap overhead) and fused Adam steps. The
     trained actor shares its parameters with the loss; the *acting* actor is a separate copy in
     eval mode (so acting never advances the spectral-norm power iteration) that receives the
     weights after each scan's updates (inline) or every ``publish_every`` steps (thread).
@@ -216,16 +231,36 @@ class OnlineSacTrainer:
         self.loss.make_value_estimator(gamma=config.gamma)
         self.loss.to(self.device)
         self.target_updater = SoftUpdate(self.loss, tau=config.tau)
-        self.acting_actor = copy.deepcopy(self.actor).eval()
+        # SACLoss's math on SACLoss's own tensors, in plain torch (sac_fast.py): what a gradient
+        # step runs (SACLoss keeps the parameters, targets and state dict; tests compare the two)
+        self.plain_loss = PlainSacLoss(
+            self.loss, self.target_updater, spec.space.low, spec.space.high
+        )
+        # The acting actor lives on the env's device (the CPU: with device=cuda the learner runs
+        # on the GPU and its weights are published to this CPU copy, as in the paper). A fresh
+        # module with its own TanhNormal bounds (``.to`` does not move those), built without
+        # touching the global RNG and given the trained actor's state.
+        self.acting_device = torch.device(env.device if env.device is not None else "cpu")
+        self.acting_spec = _action_spec(env).to(self.acting_device)
+        with torch.random.fork_rng(devices=[]):
+            acting = sac_actor_tdmodule(SacActor(obs_dim, act_dim, hidden), self.acting_spec)
+        acting.load_state_dict(self.actor.state_dict())
+        self.acting_actor = acting.to(self.acting_device).eval()
         self.acting_actor.requires_grad_(False)
+        trained = self.actor.state_dict(keep_vars=True)  # the loss's own tensors (shared)
+        self._publish_pairs = [
+            (tensor, trained[name])
+            for name, tensor in self.acting_actor.state_dict(keep_vars=True).items()
+        ]
 
+        # fused Adam (one kernel per optimiser, CPU and CUDA): a third of the foreach step time
         self.actor_optim = torch.optim.Adam(
-            self.loss.actor_network_params.parameters(), lr=config.actor_lr
+            self.loss.actor_network_params.parameters(), lr=config.actor_lr, fused=True
         )
         self.critic_optim = torch.optim.Adam(
-            self.loss.qvalue_network_params.parameters(), lr=config.critic_lr
+            self.loss.qvalue_network_params.parameters(), lr=config.critic_lr, fused=True
         )
-        self.alpha_optim = torch.optim.Adam([self.loss.log_alpha], lr=config.alpha_lr)
+        self.alpha_optim = torch.optim.Adam([self.loss.log_alpha], lr=config.alpha_lr, fused=True)
 
         generator = torch.Generator().manual_seed(config.seed)
         self.rb = TensorDictReplayBuffer(
@@ -279,24 +314,26 @@ class OnlineSacTrainer:
         from the ``TanhNormal`` (torch's global RNG), or its deterministic action."""
         mode = InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM
         with torch.no_grad(), set_interaction_type(mode), self._acting_lock:
-            return self.acting_actor(td.to(self.device))
+            return self.acting_actor(td.to(self.acting_device))
 
     def act(self, td: TensorDictBase) -> TensorDictBase:
         """Write the next scan's ``"action"`` into ``td`` following the schedule (:attr:`phase`):
         the policy (or zeros) during the warm start, uniform-random actions, then the policy."""
         phase = self.phase
         if phase == "warm_start" and self.config.warm_start_action == "zero":
-            td.set("action", self.action_spec.zero())
+            td.set("action", self.acting_spec.zero())
             return td
         if phase == "random":
-            td.set("action", self.action_spec.rand())
+            td.set("action", self.acting_spec.rand())
             return td
         return self.policy(td, deterministic=self.config.deterministic_eval)
 
     def _publish(self) -> None:
-        """Copy the trained actor's weights (and spectral-norm vectors) to the acting copy."""
+        """Copy the trained actor's weights (and spectral-norm vectors) to the acting copy
+        (tensor by tensor, across devices where the learner is on a GPU)."""
         with torch.no_grad(), self._acting_lock:
-            self.acting_actor.load_state_dict(self.actor.state_dict())
+            for acting, trained in self._publish_pairs:
+                acting.copy_(trained)
         self.publishes += 1
 
     # --- collect ---------------------------------------------------------------------------------
@@ -359,28 +396,35 @@ class OnlineSacTrainer:
             return False
         return len(self.rb) >= cfg.learning_starts
 
+    def _sample_batch(self) -> list[torch.Tensor]:
+        """``self.rb.sample()`` reduced to the five tensors the loss reads (:data:`BATCH_KEYS`):
+        the buffer's sampler draws the indices (the same generator, so the same batches) and
+        they are gathered from the storage directly, without building a tensordict."""
+        rb = self.rb
+        index, _ = rb._sampler.sample(rb._storage, self.config.batch_size)
+        data = rb._storage._storage
+        return [data.get(key).index_select(0, index) for key in BATCH_KEYS]
+
     def _grad_step(self) -> dict[str, float]:
         t0 = time.perf_counter()
         with self._buffer_lock:
-            batch = self.rb.sample()
-        batch = batch.to(self.device)
-        out = self.loss(batch)
-        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
-        # One backward for the three losses: SACLoss detaches the critic inside the actor loss
-        # and the log-prob inside the temperature loss, so each gradient reaches only its own
+            batch = self._sample_batch()
+        # SACLoss's math on SACLoss's tensors, without its tensordict and vmap overhead
+        out = self.plain_loss(*(t.to(self.device) for t in batch))
+        total = out.loss_actor + out.loss_qvalue + out.loss_alpha
+        # One backward for the three losses: the critic is detached inside the actor loss and
+        # the log-prob inside the temperature loss, so each gradient reaches only its own
         # optimiser's parameters (the usual TorchRL SAC recipe, one optimiser per learning rate).
         for optim in (self.actor_optim, self.critic_optim, self.alpha_optim):
             optim.zero_grad(set_to_none=True)
         total.backward()
         for optim in (self.actor_optim, self.critic_optim, self.alpha_optim):
             optim.step()
-        self.target_updater.step()
+        self.plain_loss.polyak()  # = self.target_updater.step()
+        values = torch.stack([getattr(out, key) for key in _STATS]).detach().tolist()  # one sync
         self.grad_steps += 1
         self.learner_time_s += time.perf_counter() - t0
-        return {
-            key: float(out[key].detach())
-            for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
-        }
+        return dict(zip(_STATS, values, strict=True))
 
     def update(self, n_grad_steps: int) -> dict[str, float]:
         """``n_grad_steps`` gradient steps (batch sample, SAC loss, actor / critic / temperature
@@ -761,7 +805,7 @@ class OnlineSacTrainer:
         self._restore_env_state(start_env)
         td = self._reset()
         for action in actions:
-            td.set("action", action.to(self.device))
+            td.set("action", action.to(self.acting_device))
             td = self.env.step(td)
             self._episode_actions.append(action.clone())
             if bool(td["next", "done"].any()):
