@@ -293,6 +293,17 @@ def test_point10_config_errors_exit_2(tmp_path: Path, capsys: Any) -> None:
     assert not (tmp_path / "run").exists()
 
 
+def test_point10_sweep_config_errors_exit_2(tmp_path: Path, capsys: Any) -> None:
+    # every job of a -m sweep is composed and checked before the first one starts
+    sweep = tmp_path / "sweep"
+    args = ["-m", f"hydra.sweep.dir={sweep}", "controller.algorithm.tau=0.5,2"]
+    assert main(["train", "debug=smoke", *args]) == 2
+    line = _one_error_line(capsys)
+    assert "controller.algorithm.tau=2.0: must be <= 1 (sweep job " in line
+    assert line.endswith("controller.algorithm.tau=2)")
+    assert not sweep.exists()
+
+
 def _signal_at(
     monkeypatch: pytest.MonkeyPatch, target: Any, count: str, at: int, sig: signal.Signals
 ) -> None:

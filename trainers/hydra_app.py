@@ -3,9 +3,10 @@
 job's output dir and print a one-line result. ``-m`` sweeps run one job per combination through
 the selected ``hydra/launcher``; ``adaptive-slam summarize DIR`` collects them.
 
-:func:`precheck` composes and checks a single run's command line before Hydra starts it, so that
-a config error is one line and exit 2 (as for the other commands) with nothing written; a run that
-a SIGINT / SIGTERM stopped exits 130 / 143 after its final checkpoint and ``summary.json``.
+:func:`precheck` composes and checks the command line (every job of a ``-m`` sweep) before Hydra
+starts, so that a config error is one line and exit 2 (as for the other commands) with nothing
+written; a run that a SIGINT / SIGTERM stopped exits 130 / 143 after its final checkpoint and
+``summary.json``.
 """
 
 from __future__ import annotations
@@ -105,11 +106,9 @@ def train_main(cfg: DictConfig) -> float | None:
     return float(reward) if isinstance(reward, int | float) else None
 
 
-#: Options after which Hydra does something other than one run of the app (or reads the config
+#: Options after which Hydra does something other than run the app (or reads the config
 #: elsewhere): :func:`precheck` leaves those command lines to Hydra.
 _NOT_A_RUN = {
-    "-m",
-    "--multirun",
     "-c",
     "--cfg",
     "-h",
@@ -151,23 +150,50 @@ def _one_line(exc: BaseException) -> str:
     return "; ".join(parts) if parts else type(exc).__name__
 
 
-def precheck(argv: list[str]) -> str | None:
-    """Compose ``config.yaml`` with the overrides ``argv`` and :func:`~.builders.validate` it; the
-    error as one line (``None``: fine). Command lines that are not a single run (``-m``, ``--cfg``,
-    ``--help``...) are not checked here (``None``): Hydra handles them."""
+_MULTIRUN = ("-m", "--multirun")
+
+
+def _jobs(argv: list[str]) -> list[list[str]] | None:
+    """The overrides of each job of the command line ``argv``: itself for a single run, every
+    combination of a ``-m`` sweep of the basic sweeper; ``None`` where Hydra decides (another
+    sweeper, ``--cfg``, ``--help``...)."""
     if any(arg.split("=", 1)[0] in _NOT_A_RUN for arg in argv):
         return None
+    overrides = [arg for arg in argv if arg not in _MULTIRUN]
+    if len(overrides) == len(argv):
+        return [overrides]
+    if any(arg.lstrip("~+").startswith(("hydra/sweeper", "hydra.sweeper")) for arg in overrides):
+        return None
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    return [list(job) for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+
+
+def precheck(argv: list[str]) -> str | None:
+    """Compose ``config.yaml`` with the overrides of each job of ``argv`` (one, or each
+    combination of a ``-m`` sweep) and :func:`~.builders.validate` it: the first error as one line
+    (for a sweep, with the job's overrides), ``None`` when all are fine. Command lines Hydra
+    answers itself (``--cfg``, ``--help``...) or another sweeper's are not checked here."""
     from hydra import compose, initialize_config_module
 
+    sweep = any(arg in _MULTIRUN for arg in argv)
+    job: list[str] = []
     try:
+        jobs = _jobs(argv)
+        if jobs is None:
+            return None
         with initialize_config_module("adaptive_slam.conf", version_base="1.3"):
-            cfg = compose("config", overrides=list(argv))
-            validate(cfg)
+            for job in jobs:
+                validate(compose("config", overrides=job))
     except AdaptiveSlamError as exc:
-        return str(exc)
+        message = str(exc)
     except (HydraException, OmegaConfBaseException) as exc:
-        return _one_line(exc)
-    return None
+        message = _one_line(exc)
+    else:
+        return None
+    return f"{message} (sweep job {' '.join(job)})" if sweep and job else message
 
 
 if __name__ == "__main__":
