@@ -61,12 +61,21 @@ class _Layer:
     # (W, u, v) per network, detached views of the tensors above (the power iteration's operands)
     views: list[tuple[Tensor, Tensor, Tensor]] = field(default_factory=list)
 
+    # the power iteration's W v and Wᵀ u (shaped as u and v), and their per-network rows
+    wv: Tensor = field(init=False)
+    wtu: Tensor = field(init=False)
+    wv_rows: list[Tensor] = field(default_factory=list)
+    wtu_rows: list[Tensor] = field(default_factory=list)
+
     def __post_init__(self) -> None:
         w = self.weight.detach()
+        self.wv, self.wtu = torch.empty_like(self.u), torch.empty_like(self.v)
         if w.dim() == 2:
             self.views = [(w, self.u, self.v)]
+            self.wv_rows, self.wtu_rows = [self.wv], [self.wtu]
         else:
             self.views = [(w[i], self.u[i], self.v[i]) for i in range(w.shape[0])]
+            self.wv_rows, self.wtu_rows = list(self.wv.unbind(0)), list(self.wtu.unbind(0))
 
 
 @dataclass
@@ -105,32 +114,35 @@ def _layers(params: object, prefix: tuple[str, ...]) -> list[_Layer]:
     return layers
 
 
-def _power_iteration(layer: _Layer) -> None:
-    """One step of torch's spectral-norm power iteration, in place (u ← normalise(W v),
-    v ← normalise(Wᵀ u)), per network: a matrix-vector product per twin is several times
-    faster than one batched product on a CPU."""
+def _power_iteration(layer: _Layer) -> Tensor:
+    """One step of torch's spectral-norm power iteration, in place: u ← normalise(W v),
+    v ← normalise(Wᵀ u), per network (a matrix-vector product per twin is several times faster
+    than one batched product on a CPU; the twins' vectors are normalised together). Returns
+    uᵀ W v for the new u, v, computed as (Wᵀ u)·v (no gradient)."""
     with torch.no_grad():
-        for w, u, v in layer.views:
-            u.copy_(F.normalize(torch.mv(w, v), dim=0, eps=layer.eps))
-            v.copy_(F.normalize(torch.mv(w.t(), u), dim=0, eps=layer.eps))
+        for (w, _, v), out in zip(layer.views, layer.wv_rows, strict=True):
+            torch.mv(w, v, out=out)
+        F.normalize(layer.wv, dim=-1, eps=layer.eps, out=layer.u)
+        for (w, u, _), out in zip(layer.views, layer.wtu_rows, strict=True):
+            torch.mv(w.t(), u, out=out)
+        F.normalize(layer.wtu, dim=-1, eps=layer.eps, out=layer.v)
+        return (layer.wtu * layer.v).sum(-1)
 
 
 def _normalised_weight(layer: _Layer, detach: bool) -> Tensor:
     """One power-iteration step, then W / (uᵀ W v) — torch's ``spectral_norm`` forward in train
-    mode, for one weight or the stacked twin."""
-    _power_iteration(layer)
+    mode, for one weight or the stacked twin; σ = uᵀ W v is differentiable in W (∂σ/∂W = u vᵀ,
+    u and v constants, as in torch) where W needs a gradient."""
+    sigma = _power_iteration(layer)
     w = layer.weight.detach() if detach else layer.weight
-    if w.dim() == 2:
-        # as torch does it (the clones keep autograd's saved u, v out of later in-place updates)
-        sigma = torch.vdot(layer.u.clone(), torch.mv(w, layer.v.clone()))
-        return w / sigma
     if w.requires_grad and torch.is_grad_enabled():
-        # uᵢᵀ Wᵢ vᵢ for both twins at once, differentiable in W (the outer product is a new
-        # tensor, so later in-place power iterations cannot touch what autograd saved)
-        sigma = (w * (layer.u.unsqueeze(-1) * layer.v.unsqueeze(-2))).sum((-2, -1))
-    else:  # the same value, without the outer products
-        sigma = torch.stack([torch.vdot(u, torch.mv(wi, v)) for wi, u, v in layer.views])
-    return w / sigma[:, None, None]
+        if w.dim() == 2:
+            # as torch does it (the clones keep autograd's saved u, v out of later updates)
+            sigma = torch.vdot(layer.u.clone(), torch.mv(w, layer.v.clone()))
+        else:
+            # both twins at once (the outer product is a new tensor: nothing to clone)
+            sigma = (w * (layer.u.unsqueeze(-1) * layer.v.unsqueeze(-2))).sum((-2, -1))
+    return w / sigma if w.dim() == 2 else w / sigma[:, None, None]
 
 
 def _actor_forward(layers: list[_Layer], obs: Tensor) -> tuple[Tensor, Tensor]:
