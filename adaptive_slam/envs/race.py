@@ -22,7 +22,7 @@ from adaptive_slam.config_build import build_dataclass
 from adaptive_slam.envs.param_adapt import ParamAdaptEnv
 from adaptive_slam.envs.reward import RewardConfig
 from adaptive_slam.errors import ConfigError
-from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig
+from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig, ImuStream
 from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, scan_motion, scans_of_drive
 from adaptive_slam.lidar.registration import ENGINES
 from adaptive_slam.sim.vehicle import Drive
@@ -57,11 +57,13 @@ class RaceLapSource:
         self._episode = -1
         self._drive: Drive | None = None
         self._iter: Any = None
+        self._lap_seed = seed
 
     def reset(self, seed: int | None = None) -> None:
         """Start a lap: ``seed`` picks it (default the next one of the source's own sequence)."""
         self._episode = self._episode + 1 if seed is None else seed - self.base_seed
         lap_seed = self.base_seed + self._episode
+        self._lap_seed = lap_seed
         standstill = self.standstill_s if self._episode == 0 else 0.0
         self._drive = self.scenario.drive(1, lap_seed, standstill_s=standstill)
         self._iter = scans_of_drive(self.scenario, self._drive, lap_seed)
@@ -85,6 +87,11 @@ class RaceLapSource:
     def initial_pose(self) -> FloatArray | None:
         """Ground-truth sensor pose at the lap start."""
         return None if self._drive is None else self._drive.poses[0]
+
+    def imu(self) -> ImuStream:
+        """The lap's IMU stream (for the ``imu`` motion prior)."""
+        assert self._drive is not None
+        return self.scenario.imu(self._drive, self._lap_seed)
 
     def initial_velocity(self) -> FloatArray:
         """Ground-truth motion over one scan period at the lap start (4×4, sensor frame)."""
@@ -128,7 +135,8 @@ def make_race_env(
 
     def factory(src: Any) -> AdaptiveLocalizer:
         pose = src.initial_pose()
-        return AdaptiveLocalizer(prior, pose, fe, initial_velocity=src.initial_velocity())
+        imu = src.imu() if fe.motion_prior == "imu" else None
+        return AdaptiveLocalizer(prior, pose, fe, initial_velocity=src.initial_velocity(), imu=imu)
 
     return ParamAdaptEnv(
         factory,

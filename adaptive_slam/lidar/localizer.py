@@ -42,6 +42,7 @@ from scipy.spatial.transform import Rotation
 
 from adaptive_slam.config_build import FINITE, NON_NEGATIVE, POSITIVE, at_least, domains, in_range
 from adaptive_slam.datasets.pointcloud import PointCloudScan
+from adaptive_slam.errors import ConfigError
 from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.constrainability import (
     compile_score_kernel,
@@ -106,6 +107,9 @@ class CostModel:
         return max(cost, 0.0)
 
 
+MOTION_PRIORS = ("constant_velocity", "imu")
+
+
 @domains(
     min_range_m=NON_NEGATIVE,
     submap_margin_m=NON_NEGATIVE,
@@ -115,6 +119,7 @@ class CostModel:
     num_threads=at_least(1),
     motion_smoothing=in_range(0.0, 1.0, high_open=True),
     score_max_points=NON_NEGATIVE,
+    imu_velocity_gain=in_range(0.0, 1.0),
 )
 @dataclass
 class FrontEndConfig:
@@ -138,6 +143,20 @@ class FrontEndConfig:
     motion_smoothing: float = 0.5
     # the score's correspondences come from at most this many scan points (0: all)
     score_max_points: int = 1000
+    # the prediction of the next pose: "constant_velocity" (the smoothed last inter-scan
+    # motion; the paper's front-end) or "imu" (the IMU samples since the last scan integrated
+    # from the last pose and a velocity estimate — needs the localizer's ``imu`` stream)
+    motion_prior: str = "constant_velocity"
+    # "imu": share of the registration's correction of the predicted position that is fed
+    # back into the velocity estimate each scan (a complementary filter; 0 = IMU dead reckoning)
+    imu_velocity_gain: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.motion_prior not in MOTION_PRIORS:
+            raise ConfigError(
+                f"motion_prior must be one of {', '.join(MOTION_PRIORS)}, got {self.motion_prior!r}"
+            )
+
     cost: CostModel = field(default_factory=CostModel)
 
 
@@ -170,8 +189,13 @@ class AdaptiveLocalizer:
         initial_pose: FloatArray,
         config: FrontEndConfig | None = None,
         initial_velocity: FloatArray | None = None,
+        imu: ImuStream | None = None,
+        scan_period_s: float = 0.1,
     ) -> None:
         self.config = config or FrontEndConfig()
+        if self.config.motion_prior == "imu" and imu is None:
+            raise ConfigError("frontend.motion_prior=imu needs an IMU stream (none was given)")
+        self.imu = imu
         values = {**DEFAULT_PARAMS, **self.config.params}
         self._params, notes = clamp_params(PARAM_SPACE, values)
         self.clamp_log: list[str] = list(notes)
@@ -181,6 +205,9 @@ class AdaptiveLocalizer:
         self.pose = np.asarray(initial_pose, dtype=np.float64).copy()
         # last inter-scan motion (4×4, in the previous sensor frame); zero motion unless given
         self.delta = np.eye(4) if initial_velocity is None else np.asarray(initial_velocity)
+        # "imu" prior: world-frame velocity (m/s) and the last scan's time stamp
+        self.velocity = self.pose[:3, :3] @ self.delta[:3, 3] / scan_period_s
+        self._last_stamp: float | None = None
         self._submap: Submap | None = None
         self._submap_origin = np.full(3, np.inf)
         self._since_update = 10**9
@@ -218,8 +245,21 @@ class AdaptiveLocalizer:
         start = time.perf_counter()
         p = self._params
         self.counters["n_scans"] += 1
-        # the initial pose is the first scan's own pose; afterwards constant velocity
-        prediction = self.pose if self.counters["n_scans"] == 1 else self.pose @ self.delta
+        # the initial pose is the first scan's own pose; afterwards constant velocity or the IMU
+        use_imu = self.config.motion_prior == "imu" and self._last_stamp is not None
+        v_pred = self.velocity
+        if self.counters["n_scans"] == 1:
+            prediction = self.pose
+        elif use_imu:
+            assert self.imu is not None and self._last_stamp is not None
+            prediction, v_pred = self.imu.propagate(
+                self.pose, self.velocity, self._last_stamp, scan.stamp
+            )
+            self.delta = se3.between(self.pose, prediction)  # de-skew with the IMU's motion
+        else:
+            prediction = self.pose @ self.delta
+        period = scan.stamp - self._last_stamp if self._last_stamp is not None else 0.0
+        self._last_stamp = scan.stamp
         source, is_edge, n_raw = self._preprocess(scan)
         stats: dict[str, Any] = {"n_raw": n_raw, "n_down": len(source)}
         n_rebuilt = self._update_submap(prediction)
@@ -228,6 +268,7 @@ class AdaptiveLocalizer:
             # prediction, count it and report it unhealthy
             self.counters["n_empty_scans"] += 1
             self.pose = prediction
+            self.velocity = v_pred
             stats.update(self._empty_stats(start))
             return StepResult(self.pose.copy(), stats, skipped=True)
         submap = self._submap
@@ -285,8 +326,14 @@ class AdaptiveLocalizer:
             # with a planar map neighbourhood as point-to-plane whatever its edge label (the
             # view of a plane-metric engine such as GICP)
             diag_extra = _plane_diagnostics(
-                pts, R, sq[:, 0], nearest, self._params["max_correspondence_distance_m"] ** 2,
-                submap, plane, normals,
+                pts,
+                R,
+                sq[:, 0],
+                nearest,
+                self._params["max_correspondence_distance_m"] ** 2,
+                submap,
+                plane,
+                normals,
             )
         eig = np.linalg.eigvalsh(hess)  # the baseline context, not part of the score's cost
         # diagnostics (not part of the score): the unnormalised diagonal C^tot and each
@@ -295,7 +342,15 @@ class AdaptiveLocalizer:
         info_t = translation_information(hess)
         iterations = res.iterations if res.iterations >= 0 else int(p["max_iterations"])
         healthy, reason = self._health(n_match, res.converged, rho)
-        if self.counters["n_scans"] > 1:  # the first scan keeps the given initial velocity
+        if use_imu:
+            # complementary filter: part of the registration's correction of the predicted
+            # position becomes a velocity correction
+            if period > 0:
+                correction = pose[:3, 3] - prediction[:3, 3]
+                self.velocity = v_pred + self.config.imu_velocity_gain * correction / period
+            else:
+                self.velocity = v_pred
+        elif self.counters["n_scans"] > 1:  # the first scan keeps the given initial velocity
             measured = _orthonormalized(se3.inverse(self.pose) @ pose)
             self.delta = _blend(self.delta, measured, 1.0 - self.config.motion_smoothing)
         self.pose = pose
@@ -468,6 +523,70 @@ class AdaptiveLocalizer:
             "map_updated": False,
             "time_ms": 1e3 * (time.perf_counter() - start),
         }
+
+
+class ImuStream:
+    """An IMU's samples (times (K,) s, specific force ``acc`` (K, 3) m/s² and turn rate ``gyro``
+    (K, 3) rad/s in the sensor frame, as :class:`adaptive_slam.sim.imu.ImuData` holds them)
+    for the ``imu`` motion prior: :meth:`propagate` integrates the samples between two scan
+    times from a pose and a world-frame velocity (z up, gravity ``gravity`` m/s²)."""
+
+    def __init__(
+        self, times: FloatArray, acc: FloatArray, gyro: FloatArray, gravity: float = 9.81
+    ) -> None:
+        self.times = np.asarray(times, dtype=np.float64)
+        self.acc = np.asarray(acc, dtype=np.float64)
+        self.gyro = np.asarray(gyro, dtype=np.float64)
+        if not (len(self.times) == len(self.acc) == len(self.gyro)) or len(self.times) < 2:
+            raise ConfigError("an IMU stream needs matching times, acc and gyro, >= 2 samples")
+        if np.any(np.diff(self.times) <= 0):
+            raise ConfigError("IMU sample times must increase strictly")
+        self.g = np.array([0.0, 0.0, -gravity])
+
+    @classmethod
+    def from_data(cls, data: Any) -> ImuStream:
+        """From anything with ``times``, ``acc`` and ``gyro`` (e.g. ``sim.imu.ImuData``)."""
+        return cls(data.times, data.acc, data.gyro)
+
+    def propagate(
+        self, pose: FloatArray, velocity: FloatArray, t0: float, t1: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """The pose (4×4) and world velocity (3,) at ``t1`` from those at ``t0``: each sample in
+        (t0, t1] holds over the interval that ends at it (zero-order hold), rotation by the gyro
+        (Rodrigues), position and velocity by the gravity-compensated specific force."""
+        R = pose[:3, :3].copy()
+        p = pose[:3, 3].copy()
+        v = np.asarray(velocity, dtype=np.float64).copy()
+        lo = int(np.searchsorted(self.times, t0, side="right"))
+        hi = int(np.searchsorted(self.times, t1, side="right"))
+        t_prev = t0
+        # the sample at or after t1 covers the last piece when t1 falls between samples
+        last = min(hi, len(self.times) - 1)
+        for k in range(lo, last + 1):
+            t_k = min(float(self.times[k]), t1)
+            dt = t_k - t_prev
+            if dt <= 0:
+                continue
+            a = R @ self.acc[k] + self.g
+            p += v * dt + 0.5 * a * dt * dt
+            v += a * dt
+            R = R @ _so3_exp(self.gyro[k] * dt)
+            t_prev = t_k
+            if t_k >= t1:
+                break
+        out = np.eye(4)
+        out[:3, :3] = R
+        out[:3, 3] = p
+        return out, v
+
+
+def _so3_exp(w: FloatArray) -> FloatArray:
+    """Rodrigues' formula: the rotation matrix of the rotation vector ``w`` (rad)."""
+    theta = float(np.linalg.norm(w))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if theta < 1e-9:
+        return np.eye(3) + K
+    return np.eye(3) + (np.sin(theta) / theta) * K + ((1 - np.cos(theta)) / theta**2) * (K @ K)
 
 
 def _plane_diagnostics(

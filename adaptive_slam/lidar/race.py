@@ -23,7 +23,7 @@ from adaptive_slam.config_build import POSITIVE, domains
 from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.errors import InputFormatError
 from adaptive_slam.geometry import se3
-from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig
+from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig, ImuStream
 from adaptive_slam.lidar.prior_map import PriorMap, accumulate, cache_dir, cache_key
 from adaptive_slam.pipeline import StepResult
 from adaptive_slam.sim.lidar3d import LidarModel, cast_scan
@@ -141,6 +141,15 @@ class RaceScenario:
             scan = cast_scan(self.world.scene, model, pose, rng, motion_distortion=False)
             yield se3.transform_points(pose, scan.points)
 
+    def imu(self, drive: Drive, seed: int, rate_hz: float = 100.0) -> ImuStream:
+        """The car's IMU over ``drive`` (``sim.imu``: ADIS16448-like noise and bias random
+        walk, at ``rate_hz``), its own random stream from ``seed``: the ``imu`` motion prior's
+        input and a ground-truth-free sensor a controller may read."""
+        from adaptive_slam.sim.imu import simulate_imu
+
+        data = simulate_imu(drive, rate_hz=rate_hz, rng=np.random.default_rng(seed + 4099))
+        return ImuStream.from_data(data)
+
     def drive(self, laps: int, seed: int, standstill_s: float | None = None) -> Drive:
         """Ground-truth drive of ``laps`` laps (speed jitter and programme by seed);
         ``standstill_s`` overrides the configured standstill before the start."""
@@ -214,6 +223,7 @@ def run_laps(
     parameters carry over); within a lap it is never corrected."""
     prior = scenario.prior_map()
     drive = scenario.drive(laps, seed)
+    imu = scenario.imu(drive, seed) if frontend.motion_prior == "imu" else None
     est = np.full((len(drive.times), 4, 4), np.nan)
     rows: list[dict[str, Any]] = []
     records: list[LapRecord] = []
@@ -250,7 +260,7 @@ def run_laps(
             failed_before = bool(records and records[-1].failed)
             if loc is None or failed_before:
                 params = None if loc is None else loc.params
-                loc = _initial_localizer(prior, drive, i, frontend, params)
+                loc = _initial_localizer(prior, drive, i, frontend, params, imu)
             lap_state = {"lap": lap, "errors": [], "failure": None, "s0": float(drive.s[i])}
         assert loc is not None
         if lap_state["failure"] is not None and stop_lap_on_failure:
@@ -299,11 +309,21 @@ def _initial_localizer(
     i: int,
     frontend: FrontEndConfig,
     params: dict[str, float] | None,
+    imu: ImuStream | None = None,
 ) -> AdaptiveLocalizer:
     """A localizer at the ground-truth pose of sample ``i`` with the ground-truth motion over
-    the next scan period as its constant-velocity prior (initialisation only)."""
+    the next scan period as its constant-velocity prior (initialisation only); ``imu`` is the
+    drive's IMU stream for the ``imu`` motion prior."""
     cfg = frontend if params is None else replace(frontend, params=params)
-    return AdaptiveLocalizer(prior, drive.poses[i], cfg, initial_velocity=scan_motion(drive, i))
+    dt = float(drive.times[1] - drive.times[0])
+    return AdaptiveLocalizer(
+        prior,
+        drive.poses[i],
+        cfg,
+        initial_velocity=scan_motion(drive, i),
+        imu=imu,
+        scan_period_s=dt,
+    )
 
 
 def scan_motion(drive: Drive, i: int) -> FloatArray:

@@ -19,4 +19,6 @@ n_low: 200
 residual_jump_factor: 3.0
 num_threads: 1
 motion_smoothing: 0.5
+motion_prior: constant_velocity   # constant_velocity (the paper's) | imu (IMU-propagated, BENCHMARKS §9)
+imu_velocity_gain: 0.3
 score_max_points: 1000
