@@ -5,8 +5,9 @@ localize`` (same world, drive, seeds and failure rule).
     python benchmarks/rule_switcher.py --track IMS --laps 5 --seed 0 \
         --rules none paper_min_ct:0.3 planar_cx:0.002 imu_accel:1.5 --out outputs/switcher
 
-A rule is ``SIGNAL:THRESHOLD`` (``none`` = the light configuration alone; ``static_heavy`` = the
-heavy one alone). Each run writes ``OUT/<track>-<rule>/scans.csv`` and ``metrics.json``; the
+A rule is ``SIGNAL:THRESHOLD``, or several joined by ``+`` (heavy when any fires; e.g.
+``imu_accel:1.5+planar_info_y:1``); ``none`` = the light configuration alone, ``static_heavy``
+the heavy one alone. Each run writes ``OUT/<track>-<rule>/scans.csv`` and ``metrics.json``; the
 table (failed laps, median failure distance, mean compute in model-ms, share of scans run heavy)
 goes to stdout and ``OUT/table.md``. Existing runs are reused unless ``--force``.
 """
@@ -53,7 +54,10 @@ def run_rule(
     from adaptive_slam.lidar.switcher import RuleSwitcher
     from adaptive_slam.sim.imu import simulate_imu
 
-    folder = out / f"{track}-{rule.replace(':', '_')}{'-rl' if rate_limited else ''}"
+    folder = (
+        out
+        / f"{track}-{rule.replace(':', '_').replace('+', '_or_')}{'-rl' if rate_limited else ''}"
+    )
     metrics_path = folder / "metrics.json"
     if metrics_path.exists() and not force:
         return dict(json.loads(metrics_path.read_text()))
@@ -64,7 +68,8 @@ def run_rule(
     scenario = RaceScenario(start_cfg.scenario)
     controller = None
     if rule != "static_heavy":
-        signal, _, thr = rule.partition(":")
+        parts = [r.partition(":") for r in rule.split("+")]
+        signal, _, thr = parts[0]
         drive = scenario.drive(laps, seed)
         imu = simulate_imu(drive, rate_hz=100.0, rng=np.random.default_rng(seed + 31))
         controller = RuleSwitcher(
@@ -76,6 +81,7 @@ def run_rule(
             imu_times=imu.times,
             imu_acc_x=imu.acc[:, 0],
             rate_limited=rate_limited,
+            also=tuple((name, float(t or 0.0)) for name, _, t in parts[1:]),
         )
     t0 = time.perf_counter()
     rows, records, _, _ = run_laps(

@@ -120,3 +120,21 @@ def test_rate_limited_moves_one_step_per_scan() -> None:
     for i in range(5, 40):
         rule(loc, low, i)  # type: ignore[arg-type]
     assert loc.params == pytest.approx(heavy)
+
+
+def test_rules_combine_with_or() -> None:
+    rule = RuleSwitcher(
+        LIGHT,
+        HEAVY,
+        signal="paper_cy",
+        threshold=0.3,
+        hold_scans=0,
+        also=(("planar_info_y", 1.0),),
+    )
+    calm = stats([1, 1, 1, 0.5, 0.6, 1]) | {"all_planar_information": np.array([0.1, 30.0, 9.0])}
+    open_field = calm | {"all_planar_information": np.array([0.1, 0.02, 9.0])}
+    lateral = stats([1, 1, 1, 0.5, 0.2, 1]) | {"all_planar_information": np.array([0, 30.0, 9])}
+    assert not rule.any_risky(calm, 0)
+    assert rule.any_risky(open_field, 0) and rule.any_risky(lateral, 0)
+    with pytest.raises(ConfigError, match="signal must be one of"):
+        RuleSwitcher(LIGHT, HEAVY, signal="none", also=(("lidar_magic", 1.0),))

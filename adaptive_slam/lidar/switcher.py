@@ -11,6 +11,9 @@ the front-end does not flap between two submaps). Signals, none of which reads g
 - ``planar_cx``: the along-heading component of the score formed with every matched point whose
   map neighbourhood is planar as a point-to-plane pair (``all_planar_diagonal``, eq. 3's
   normalisation), of the previous scan (low = degenerate);
+- ``planar_info_y``: the lateral information (Schur complement) of the same all-planar pairs
+  of the previous scan (low = nothing pins the car across the track: an open stretch);
+- ``paper_cy``: the lateral component of the paper's c of the previous scan (low = degenerate);
 - ``imu_accel``: the magnitude of the accelerometer's longitudinal specific force averaged over
   the last scan period (high = the constant-velocity prediction is wrong);
 - ``none``: never switch (the light configuration as a static baseline).
@@ -33,7 +36,7 @@ from adaptive_slam.lidar.localizer import PARAM_SPACE, AdaptiveLocalizer
 
 FloatArray = NDArray[np.float64]
 
-SIGNALS = ("none", "paper_min_ct", "planar_cx", "imu_accel")
+SIGNALS = ("none", "paper_min_ct", "paper_cy", "planar_cx", "planar_info_y", "imu_accel")
 
 
 @dataclass
@@ -54,13 +57,16 @@ class RuleSwitcher:
     imu_acc_x: FloatArray | None = None
     period_s: float = 0.1
     rate_limited: bool = False
+    # further (signal, threshold) pairs: the scan is risky when any of the rules says so
+    also: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
-        if self.signal not in SIGNALS:
-            raise ConfigError(f"signal must be one of {', '.join(SIGNALS)}, got {self.signal!r}")
+        for name in (self.signal, *(a for a, _ in self.also)):
+            if name not in SIGNALS:
+                raise ConfigError(f"signal must be one of {', '.join(SIGNALS)}, got {name!r}")
         if self.hold_scans < 0:
             raise ConfigError(f"hold_scans must be >= 0, got {self.hold_scans}")
-        if self.signal == "imu_accel" and (
+        if "imu_accel" in (self.signal, *(a for a, _ in self.also)) and (
             self.imu_times is None or self.imu_acc_x is None or self.scan_times is None
         ):
             raise ConfigError("signal imu_accel needs imu_times, imu_acc_x and scan_times")
@@ -72,9 +78,13 @@ class RuleSwitcher:
             # running sum for window means in O(1) per scan
             self._cum = np.concatenate([[0.0], np.cumsum(self.imu_acc_x)])
 
-    def value(self, last_stats: dict[str, Any] | None, index: int) -> float:
-        """The signal before scan ``index`` (NaN when it is not available yet)."""
-        if self.signal == "imu_accel":
+    def value(
+        self, last_stats: dict[str, Any] | None, index: int, signal: str | None = None
+    ) -> float:
+        """The signal (default :attr:`signal`) before scan ``index`` (NaN when it is not
+        available yet)."""
+        signal = self.signal if signal is None else signal
+        if signal == "imu_accel":
             assert self.scan_times is not None and self.imu_times is not None
             t = float(self.scan_times[index])
             lo = int(np.searchsorted(self.imu_times, t - self.period_s, side="left"))
@@ -84,27 +94,42 @@ class RuleSwitcher:
             return abs(float(self._cum[hi] - self._cum[lo]) / (hi - lo))
         if last_stats is None:
             return float("nan")
-        if self.signal == "paper_min_ct":
+        if signal == "paper_min_ct":
             return float(np.min(np.asarray(last_stats["constrainability"])[3:]))
-        if self.signal == "planar_cx":
+        if signal == "paper_cy":
+            return float(np.asarray(last_stats["constrainability"])[4])
+        if signal == "planar_info_y":
+            return float(np.asarray(last_stats.get("all_planar_information", np.zeros(3)))[1])
+        if signal == "planar_cx":
             d = np.asarray(last_stats.get("all_planar_diagonal", np.zeros(6)))[3:]
             top = float(d.max())
             return float(d[0] / top) if top > 0 else 0.0
         return float("nan")
 
-    def risky(self, value: float) -> bool:
-        if not np.isfinite(value) or self.signal == "none":
+    def risky(
+        self, value: float, signal: str | None = None, threshold: float | None = None
+    ) -> bool:
+        """Whether ``value`` of ``signal`` (default :attr:`signal`) is past ``threshold``."""
+        signal = self.signal if signal is None else signal
+        threshold = self.threshold if threshold is None else threshold
+        if not np.isfinite(value) or signal == "none":
             return False
-        if self.signal == "imu_accel":
-            return value > self.threshold
-        return value < self.threshold
+        if signal == "imu_accel":
+            return value > threshold
+        return value < threshold
+
+    def any_risky(self, last_stats: dict[str, Any] | None, index: int) -> bool:
+        """Whether any of the rules (``signal`` and ``also``) flags scan ``index``."""
+        for name, thr in ((self.signal, self.threshold), *self.also):
+            if self.risky(self.value(last_stats, index, name), name, thr):
+                return True
+        return False
 
     def __call__(
         self, loc: AdaptiveLocalizer, last_stats: dict[str, Any] | None, index: int
     ) -> None:
-        self._since_risky = (
-            0 if self.risky(self.value(last_stats, index)) else self._since_risky + 1
-        )
+        risky = self.any_risky(last_stats, index)
+        self._since_risky = 0 if risky else self._since_risky + 1
         heavy = self._since_risky <= self.hold_scans
         target = self.heavy if heavy else self.light
         if self.rate_limited:
