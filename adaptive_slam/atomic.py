@@ -69,14 +69,25 @@ def prepare_output_dir(path: str | Path) -> Path:
         from adaptive_slam.errors import OutputError
 
         raise OutputError(f"output {out}: exists and is not a directory")
+    created = [p for p in (out, *out.parents) if not os.path.lexists(p)]
     try:
         out.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=out)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
+        _remove_empty(created)
         raise _output_error(out, exc) from None
     return out
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove ``folders`` (innermost first) while they are empty."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            break
 
 
 class OutputSet:
@@ -145,11 +156,7 @@ class OutputSet:
         nothing was committed, the folders that opening the set created."""
         shutil.rmtree(self.staging, ignore_errors=True)
         if not self.committed:
-            for folder in self._created:  # innermost first
-                try:
-                    folder.rmdir()
-                except OSError:
-                    break
+            _remove_empty(self._created)
 
     def _previous(self) -> list[str]:
         try:

@@ -105,7 +105,23 @@ def test_point1_out_not_writable(
         locked.chmod(0o755)
 
 
-def test_point1_summarize_and_icp_ab_out(
+def test_point1_out_refusing_files(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """What root's tests cannot make (a folder root may not write in): the write probe fails."""
+    no_work(monkeypatch)
+
+    def denied(*_: Any, dir: Any = None, **__: Any) -> Any:  # noqa: A002 (tempfile's name)
+        raise PermissionError(13, "Permission denied", str(dir))
+
+    monkeypatch.setattr("adaptive_slam.atomic.tempfile.mkstemp", denied)
+    for argv in (SLAM2D, ["localize", "--no-progress"]):
+        assert main([*argv, "--out", str(tmp_path / "run")]) == 2
+        one_error_line(capsys, str(tmp_path / "run"), "Permission denied")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_point1_icp_ab_out_checked_before_the_experiment(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     blocker = tmp_path / "a_file"
