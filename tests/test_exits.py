@@ -178,6 +178,24 @@ def test_point2_failure_while_writing_leaves_previous_set_whole(
     assert leftovers(out) == []
 
 
+def test_point2_interrupt_leaves_previous_set_whole(
+    previous_run: tuple[Path, dict[str, bytes]],
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    out, before = previous_run
+
+    def interrupted(*_: Any, **__: Any) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("adaptive_slam.slam2d.run.run_slam2d", interrupted)
+    assert main([*SLAM2D, "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == "adaptive-slam: slam2d interrupted; nothing written"
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert leftovers(out) == []
+
+
 def test_point2_commit_that_fails_midway_is_rolled_back(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
