@@ -262,3 +262,26 @@ def test_cuda_learner_with_the_actor_acting_on_cpu() -> None:
     torch.manual_seed(1)
     out = trainer.plain_loss(*(batch.get(key) for key in BATCH_KEYS))
     torch.testing.assert_close(out.loss_qvalue, ref["loss_qvalue"], rtol=1e-4, atol=1e-5)
+
+
+def test_plain_loss_follows_a_loaded_state() -> None:
+    """``SACLoss.load_state_dict`` (checkpoint resume) copies into the tensors ``PlainSacLoss``
+    holds, so after a load the fast step trains the loaded networks, not stale copies."""
+    trained = _trainer()
+    trained.update(4)
+    fresh = _trainer()
+    fresh.loss.load_state_dict(trained.loss.state_dict())
+    for mine, theirs in (
+        (fresh.plain_loss.actor, trained.plain_loss.actor),
+        (fresh.plain_loss.critics, trained.plain_loss.critics),
+        (fresh.plain_loss.targets, trained.plain_loss.targets),
+    ):
+        for a, b in zip(mine, theirs, strict=True):
+            for x, y in ((a.weight, b.weight), (a.bias, b.bias), (a.u, b.u), (a.v, b.v)):
+                assert torch.equal(x, y)
+            for (w, _, _), (w2, _, _) in zip(a.views, b.views, strict=True):
+                assert torch.equal(w, w2)
+    for x, y in zip(
+        fresh.plain_loss._polyak_targets, trained.plain_loss._polyak_targets, strict=True
+    ):
+        assert torch.equal(x, y)
