@@ -1,5 +1,6 @@
 """Run the 2D SLAM over a scan log and write its outputs: ``trajectory.tum``, ``map.png``,
-``map.npy`` and ``metrics.json`` (every file written atomically)."""
+``map.npy`` and ``metrics.json`` (every file written atomically), plus ``groundtruth.tum`` when
+a reference trajectory is given."""
 
 from __future__ import annotations
 
@@ -161,7 +162,8 @@ def _relations_fields(values: dict[str, float], source: str) -> dict[str, Any]:
 def write_outputs(
     run: Slam2DRun, out_dir: str | Path, reference: Trajectory2D | None = None
 ) -> dict[str, Path]:
-    """Write trajectory.tum, map.npy, map.png and metrics.json into ``out_dir``."""
+    """Write trajectory.tum, map.npy, map.png and metrics.json into ``out_dir``, and with a
+    ``reference`` groundtruth.tum (see :func:`groundtruth_on_trajectory`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {
@@ -171,6 +173,12 @@ def write_outputs(
         "metrics": out / "metrics.json",
     }
     write_tum(paths["trajectory"], run.trajectory)
+    if reference is not None:
+        truth = groundtruth_on_trajectory(reference, run.trajectory)
+        run.metrics["groundtruth_poses"] = len(truth)
+        if len(truth):
+            paths["groundtruth"] = out / "groundtruth.tum"
+            write_tum(paths["groundtruth"], truth)
     map_points = run.slam.global_map()
     with atomic_path(paths["map_npy"]) as tmp, open(tmp, "wb") as handle:
         np.save(handle, map_points)
@@ -191,3 +199,25 @@ def write_outputs(
     run.metrics["map_points"] = int(len(map_points))
     write_json(paths["metrics"], run.metrics)
     return paths
+
+
+#: A trajectory pose takes the reference pose nearest in time within this (evo's default
+#: ``max_diff`` for associating two TUM files).
+GROUNDTRUTH_MAX_TIME_DIFF_S = 0.01
+
+
+def groundtruth_on_trajectory(
+    reference: Trajectory2D,
+    trajectory: Trajectory2D,
+    max_time_diff_s: float = GROUNDTRUTH_MAX_TIME_DIFF_S,
+) -> Trajectory2D:
+    """The reference on the trajectory's own timestamps: for every trajectory pose that has a
+    reference pose within ``max_time_diff_s``, that (nearest) reference pose, unchanged (its
+    own frame, no interpolation), stamped with the trajectory's timestamp; trajectory poses
+    without one are left out. Written as ``groundtruth.tum``, so that ``evo_ape tum
+    groundtruth.tum trajectory.tum`` associates every pose exactly (``-a`` aligns the frames:
+    the SLAM's frame is its first scan's)."""
+    if not len(reference) or not len(trajectory):
+        return Trajectory2D(np.zeros(0), np.zeros((0, 3)))
+    poses, valid = reference_at(reference, trajectory.timestamps, max_time_diff_s)
+    return Trajectory2D(trajectory.timestamps[valid], poses[valid])
