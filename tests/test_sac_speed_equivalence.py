@@ -16,8 +16,10 @@ from typing import Any
 import pytest
 import torch
 from adaptive_slam.trainers import OnlineSacTrainer, SacConfig
+from adaptive_slam.trainers.sac_fast import PlainSacLoss
 from adaptive_slam.trainers.sac_online import BATCH_KEYS
 from tensordict import TensorDict, TensorDictBase
+from torch.nn.utils.parametrizations import _SpectralNorm
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
@@ -285,3 +287,13 @@ def test_plain_loss_follows_a_loaded_state() -> None:
         fresh.plain_loss._polyak_targets, trained.plain_loss._polyak_targets, strict=True
     ):
         assert torch.equal(x, y)
+
+
+def test_plain_loss_refuses_spectral_norms_it_does_not_reproduce() -> None:
+    trainer = _trainer()
+    norms = [m for m in trainer.loss.qvalue_network.modules() if isinstance(m, _SpectralNorm)]
+    assert len(norms) == 3  # the critic's three layers
+    norms[1].n_power_iterations = 2
+    spec = trainer.action_spec
+    with pytest.raises(ValueError, match="one power iteration"):
+        PlainSacLoss(trainer.loss, trainer.target_updater, spec.space.low, spec.space.high)

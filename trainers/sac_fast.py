@@ -7,7 +7,9 @@ spectrally normalised — reading and writing the *same* tensors that the ``SACL
 (parameters, spectral-norm power-iteration vectors ``_u``/``_v``, target copies, ``log_alpha``),
 so that optimisers, ``SoftUpdate``, checkpoints and the acting actor see no difference. It skips
 what costs time there and adds nothing to the math: the tensordict plumbing, the ``vmap`` over the
-twin critics (here one batched matmul over their stacked weights) and the distribution objects.
+twin critics (here each twin's own matrix products, on views of the stacked weights) and the
+distribution objects. It assumes what ``modules/sac.py`` builds (one power-iteration step per
+forward pass, ε = 1e-12, ``SpectralMLP`` layer names) and refuses a loss that differs.
 
 The math, step by step and in ``SACLoss.forward``'s order (the order matters: every forward pass
 of a spectrally normalised layer in train mode advances its power iteration by one step, in
@@ -40,6 +42,7 @@ import torch
 import torch.nn.functional as F
 from adaptive_slam.modules import LOG_STD_MAX, LOG_STD_MIN
 from torch import Tensor
+from torch.nn.utils.parametrizations import _SpectralNorm
 from torchrl.modules.distributions.utils import safetanh_noeps
 from torchrl.objectives import SACLoss, SoftUpdate
 
@@ -192,6 +195,15 @@ class PlainSacLoss:
     ) -> None:
         if loss.loss_function not in ("l2", "l1", "smooth_l1"):
             raise ValueError(f"unsupported loss_function {loss.loss_function!r}")
+        for net in (loss.actor_network, loss.qvalue_network):
+            for module in net.modules():
+                if isinstance(module, _SpectralNorm) and (
+                    module.n_power_iterations != 1 or module.eps != _Layer.eps
+                ):
+                    raise ValueError(
+                        "PlainSacLoss needs spectral norms with one power iteration and eps "
+                        f"{_Layer.eps}, got {module.n_power_iterations} and {module.eps}"
+                    )
         self.loss = loss
         self.loss_function = loss.loss_function
         self.actor = _layers(loss.actor_network_params, ("module", "0", "module"))
