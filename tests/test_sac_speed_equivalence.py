@@ -259,8 +259,13 @@ def test_cuda_learner_with_the_actor_acting_on_cpu() -> None:
     assert trainer.total_steps == 45
     # the CUDA loss is still SACLoss's
     batch = trainer.rb.sample().to("cuda")
+    vectors = {k: b.clone() for k, b in trainer.loss.named_buffers()}  # both start from here
     torch.manual_seed(1)
     ref = trainer.loss(batch)
+    buffers = dict(trainer.loss.named_buffers())
+    with torch.no_grad():
+        for k, b in vectors.items():
+            buffers[k].copy_(b)
     torch.manual_seed(1)
     out = trainer.plain_loss(*(batch.get(key) for key in BATCH_KEYS))
     torch.testing.assert_close(out.loss_qvalue, ref["loss_qvalue"], rtol=1e-4, atol=1e-5)
