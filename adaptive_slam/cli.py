@@ -17,6 +17,7 @@ import argparse
 import json
 import logging
 import sys
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -253,7 +254,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
         metrics = lap_metrics(rows, records)
         metrics.update(
             track=scenario.track.name,
-            params=args.params or "initial_tuned",
+            params=args.params or _localize_frontend(),
             seed=cfg.seed,
             frontend=cfg.frontend.params,
         )
@@ -322,59 +323,323 @@ def cmd_summarize(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The attribute of an argparse action that names the config key holding its default.
+_CONFIG_DEFAULT = "config_default"
+
+
+def _from_config(
+    action: argparse.Action, config: str, key: str, show: dict[Any, str] | None = None
+) -> None:
+    """Mark ``action`` as a shortcut for ``key`` of ``conf/<config>.yaml``: its ``--help`` shows
+    that key's value in the composed config (``show`` maps a value to words, e.g. null)."""
+    setattr(action, _CONFIG_DEFAULT, (config, key, show or {}))
+
+
+_composed: dict[str, dict[str, Any] | None] = {}
+
+
+def _config_value(config: str, key: str, show: dict[Any, str]) -> str:
+    """The value of ``key`` in the composed ``conf/<config>.yaml``, as ``--help`` shows it."""
+    if config not in _composed:  # composed only when a help text is formatted
+        try:
+            _composed[config] = _compose(config, [])
+        except AdaptiveSlamError:
+            _composed[config] = None
+    node: Any = _composed[config]
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return f"see conf/{config}.yaml"
+        node = node[part]
+    if not isinstance(node, dict | list) and node in show:
+        return show[node]
+    if isinstance(node, bool):
+        return "on" if node else "off"
+    return "none" if node is None else str(node)
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Help texts with their defaults: a flag that stands for a config key shows the composed
+    config's value, any other flag its argparse default (none for flags without one); the
+    description and the epilog (the examples) keep their line breaks."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if action.help is argparse.SUPPRESS or "default" in text:
+            return text
+        source = getattr(action, _CONFIG_DEFAULT, None)
+        if source is not None:
+            value = _config_value(*source).replace("%", "%%")
+            return f"{text} (default: {value})"
+        default = action.default
+        if action.option_strings and not (
+            default is None or default is False or default is argparse.SUPPRESS
+        ):
+            return f"{text} (default: %(default)s)"
+        return text
+
+
+def _examples(*lines: str) -> str:
+    return "Examples:\n" + "\n".join(f"  {line}" for line in lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``adaptive-slam`` command."""
-    parser = argparse.ArgumentParser(prog="adaptive-slam", description=__doc__.split("\n")[0])
     from adaptive_slam import __version__
+    from adaptive_slam.conf_files import group_options
 
+    parser = argparse.ArgumentParser(
+        prog="adaptive-slam",
+        description=textwrap.fill(
+            "Learned controllers that tune LiDAR SLAM pipelines while they run: 2D ICP SLAM, a "
+            "race-track LiDAR localizer, and their training (TorchRL + Hydra).",
+            79,
+        ),
+        epilog=_examples(
+            "adaptive-slam slam2d --log sim:hallway --out outputs/hallway",
+            "adaptive-slam train experiment=racing_sac debug=smoke",
+        )
+        + "\n\nadaptive-slam COMMAND --help shows a command's flags and their defaults.",
+        formatter_class=_HelpFormatter,
+    )
     parser.add_argument("--version", action="version", version=f"adaptive-slam {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("slam2d", help="2D ICP SLAM on a laser log")
-    p.add_argument("--log", help="CARMEN log (.log/.gz), RPLIDAR CSV or folder, or sim:hallway")
-    p.add_argument("--out", help="output directory")
-    p.add_argument("--reference", help="reference trajectory (TUM/KITTI, a log, or 'log')")
-    p.add_argument("--relations", help="Freiburg .relations file")
-    p.add_argument("--variant", choices=["svd", "gn_p2p", "gn_p2pl"])
-    p.add_argument("--mode", choices=["scan2scan", "scan2map"])
-    p.add_argument("--loop-closure", dest="loop_closure", action="store_true", default=None)
-    p.add_argument("--no-loop-closure", dest="loop_closure", action="store_false")
-    p.add_argument("--use-odometry", action="store_true", help="odometry as the initial guess")
-    p.add_argument("--max-range", type=float, help="drop ranges at or beyond this (m)")
-    p.add_argument("--view", action="store_true", help="live window")
-    p.add_argument("--snapshot-every", type=int, help="headless PNG snapshot every N scans")
-    p.add_argument("--lenient", action="store_true", help="skip and count malformed lines")
-    p.add_argument("--no-progress", action="store_true")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name: str, summary: str, description: str, *examples: str) -> Any:
+        return sub.add_parser(
+            name,
+            help=summary,
+            description=textwrap.fill(description, 79),
+            epilog=_examples(*examples),
+            formatter_class=_HelpFormatter,
+        )
+
+    p = command(
+        "slam2d",
+        "2D ICP SLAM on a laser log",
+        "2D ICP SLAM on a laser log: trajectory, map, metrics and plots written to --out as one "
+        "set. Each flag is a shortcut for a key of conf/slam2d.yaml; any further key=value "
+        "argument overrides that config.",
+        "adaptive-slam slam2d --log sim:hallway --out outputs/hallway",
+        "adaptive-slam slam2d --log intel.gfs.log --relations intel.relations --out outputs/intel "
+        "slam.map_filter.d_min_m=0.05",
+    )
+    cfg = "slam2d"
+    _from_config(
+        p.add_argument(
+            "--log",
+            help="CARMEN log (.log/.gz), RPLIDAR CSV or folder, or "
+            "sim:hallway / sim:room (simulated)",
+        ),
+        cfg,
+        "log",
+    )
+    _from_config(p.add_argument("--out", help="output directory"), cfg, "out")
+    _from_config(
+        p.add_argument(
+            "--reference",
+            help="reference trajectory: a TUM/KITTI file, a log with "
+            "pose fields, or 'log' (the input's own pose fields)",
+        ),
+        cfg,
+        "reference",
+    )
+    _from_config(
+        p.add_argument("--relations", help="Freiburg .relations file (relative-pose errors)"),
+        cfg,
+        "relations",
+    )
+    _from_config(
+        p.add_argument(
+            "--variant",
+            choices=["svd", "gn_p2p", "gn_p2pl"],
+            help="ICP variant: SVD point-to-point, Gauss-Newton point-to-point or point-to-line",
+        ),
+        cfg,
+        "slam.tracking.variant",
+    )
+    _from_config(
+        p.add_argument(
+            "--mode",
+            choices=["scan2scan", "scan2map"],
+            help="match each scan against the previous scan or the local map",
+        ),
+        cfg,
+        "slam.tracking.mode",
+    )
+    _from_config(
+        p.add_argument(
+            "--loop-closure",
+            dest="loop_closure",
+            action="store_true",
+            default=None,
+            help="attempt loop closures",
+        ),
+        cfg,
+        "slam.loop_closure.enabled",
+        {None: "on in scan2map, off in scan2scan"},
+    )
+    _from_config(
+        p.add_argument(
+            "--no-loop-closure",
+            dest="loop_closure",
+            action="store_false",
+            help="never attempt loop closures",
+        ),
+        cfg,
+        "slam.loop_closure.enabled",
+        {None: "on in scan2map, off in scan2scan"},
+    )
+    _from_config(
+        p.add_argument(
+            "--use-odometry",
+            action="store_true",
+            help="the log's odometry as the initial guess of each match",
+        ),
+        cfg,
+        "slam.tracking.use_odometry",
+    )
+    _from_config(
+        p.add_argument(
+            "--max-range", type=float, metavar="M", help="drop ranges at or beyond M metres"
+        ),
+        cfg,
+        "slam.scan_filter.max_range_m",
+        {None: "the sensor's max range"},
+    )
+    _from_config(
+        p.add_argument("--view", action="store_true", help="a live matplotlib window"),
+        cfg,
+        "view",
+    )
+    _from_config(
+        p.add_argument(
+            "--snapshot-every",
+            type=int,
+            metavar="N",
+            help="a headless PNG snapshot every N scans under OUT/snapshots",
+        ),
+        cfg,
+        "snapshot_every",
+        {0: "0, none"},
+    )
+    _from_config(
+        p.add_argument(
+            "--lenient",
+            action="store_true",
+            help="skip and count malformed log lines instead of stopping",
+        ),
+        cfg,
+        "lenient",
+    )
     p.add_argument(
-        "overrides", nargs="*", help="Hydra overrides, e.g. slam.map_filter.d_min_m=0.05"
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (default: one while stderr is a terminal)",
+    )
+    p.add_argument(
+        "overrides",
+        nargs="*",
+        metavar="key=value",
+        help="overrides of conf/slam2d.yaml, e.g. slam.map_filter.d_min_m=0.05",
     )
     p.set_defaults(func=cmd_slam2d)
-    a = sub.add_parser("icp-ab", help="the AGV paper's A/B scan-matching experiment")
-    a.add_argument("--seed", type=int, default=0)
+
+    a = command(
+        "icp-ab",
+        "the AGV paper's A/B scan-matching experiment",
+        "The AGV paper's A/B scan-matching experiment (Table 2) on the simulated room: the "
+        "per-variant table, printed and optionally written as ab_results.json.",
+        "adaptive-slam icp-ab",
+        "adaptive-slam icp-ab --seed 1 --repeats 50 --out outputs/ab",
+    )
+    a.add_argument("--seed", type=int, default=0, help="seed of the simulated scan pair")
     a.add_argument("--repeats", type=int, default=20, help="timing repetitions per variant")
-    a.add_argument("--out", help="directory for ab_results.json")
+    a.add_argument("--out", help="directory for ab_results.json (default: print only)")
     a.set_defaults(func=cmd_icp_ab)
-    loc = sub.add_parser("localize", help="simulate and localize laps on a race track")
-    loc.add_argument("--track", help="track name (../shared/data/tracks, embedded IMS) or csv")
-    loc.add_argument("--laps", type=int)
-    loc.add_argument("--seed", type=int)
-    loc.add_argument("--params", help="static configuration: a file of conf/frontend/")
-    loc.add_argument("--out", help="output directory")
-    loc.add_argument("--no-progress", action="store_true")
+
+    frontends = group_options("frontend")
+    loc = command(
+        "localize",
+        "simulate and localize laps on a race track",
+        "Simulate laps on a race track and localize them against its prior map with a static "
+        "front-end configuration: per-scan CSV, trajectories, metrics and plots written to --out "
+        "as one set. Each flag is a shortcut for a key of conf/localize.yaml; any further "
+        "key=value argument overrides that config.",
+        "adaptive-slam localize --track IMS --laps 1 --out outputs/ims",
+        "adaptive-slam localize --params conservative --laps 5 --out outputs/ims5 "
+        "frontend.params.voxel_size_m=2",
+    )
+    cfg = "localize"
+    _from_config(
+        loc.add_argument(
+            "--track",
+            help="a track name (the shared tracks folder, or the embedded IMS) or a track CSV",
+        ),
+        cfg,
+        "scenario.track",
+    )
+    _from_config(loc.add_argument("--laps", type=int, help="laps to drive"), cfg, "laps")
+    _from_config(
+        loc.add_argument(
+            "--seed", type=int, help="seed of the drive, the scan noise and the per-lap world"
+        ),
+        cfg,
+        "seed",
+    )
     loc.add_argument(
-        "overrides", nargs="*", help="Hydra overrides, e.g. frontend.params.voxel_size_m=2"
+        "--params",
+        choices=frontends or None,  # the files of conf/frontend/
+        help="static front-end configuration: a file of conf/frontend/ (default: "
+        f"{_localize_frontend()})",
+    )
+    _from_config(loc.add_argument("--out", help="output directory"), cfg, "out")
+    loc.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (default: one while stderr is a terminal)",
+    )
+    loc.add_argument(
+        "overrides",
+        nargs="*",
+        metavar="key=value",
+        help="overrides of conf/localize.yaml, e.g. frontend.params.voxel_size_m=2",
     )
     loc.set_defaults(func=cmd_localize)
-    # `train` is dispatched to Hydra before argparse (see main); listed here for --help only
+
+    # `train` is dispatched to Hydra before argparse (see main); listed here for the overview only
     sub.add_parser(
         "train",
         add_help=False,
-        help="train or run a baseline: Hydra overrides, e.g. env=race controller=sac; -m sweeps",
+        help="train or run a baseline: Hydra overrides, e.g. env=race controller=sac; -m sweeps "
+        "(adaptive-slam train --help: the groups and options)",
     )
-    sm = sub.add_parser("summarize", help="collect a multirun directory into one table")
+    sm = command(
+        "summarize",
+        "collect a multirun directory into one table",
+        "Collect the jobs of a multirun directory into one table: summary.csv, and printed.",
+        "adaptive-slam summarize outputs/multirun/2026-12-13/21-00-58",
+        "adaptive-slam summarize outputs/multirun/2026-12-13/21-00-58 --out sweep.csv",
+    )
     sm.add_argument("dir", help="a Hydra multirun directory (or any folder of job directories)")
-    sm.add_argument("--out", help="CSV path (default DIR/summary.csv)")
+    sm.add_argument("--out", help="CSV path (default: DIR/summary.csv)")
     sm.set_defaults(func=cmd_summarize)
     return parser
+
+
+def _localize_frontend() -> str:
+    """The front-end file that ``conf/localize.yaml``'s defaults list picks."""
+    from importlib import resources
+
+    import yaml
+
+    try:
+        text = resources.files("adaptive_slam.conf").joinpath("localize.yaml").read_text()
+        for entry in yaml.safe_load(text).get("defaults", []):
+            if isinstance(entry, dict) and "frontend" in entry:
+                return str(entry["frontend"])
+    except (OSError, yaml.YAMLError, AttributeError):
+        pass
+    return "see conf/localize.yaml"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,6 +23,8 @@ defaults:
   - debug: null
   # debug=smoke's shrink of the controller's own sizes (debug_controller/smoke_<controller>.yaml)
   - optional debug_controller: ${debug}_${controller}
+  # `adaptive-slam train --help`: the user-facing groups and their options (hydra/help/train.yaml)
+  - override hydra/help: train
 
 seed: 0          # seeds the env's episodes and the learner (torch)
 device: cpu      # torch device of the networks

@@ -23,7 +23,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import HydraException
 from hydra.types import RunMode
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from adaptive_slam.errors import AdaptiveSlamError
@@ -37,6 +37,27 @@ __all__ = ["format_result", "precheck", "train_main"]
 log = logging.getLogger(__name__)
 
 register_configs()
+
+
+def _train_options(group: str) -> str:
+    """``${train_options:GROUP}`` of ``train --help`` (conf/hydra/help/train.yaml): the options
+    of ``GROUP``, the one this composition chose in brackets. An app group lists its YAML files
+    (not the ConfigStore's schema nodes); ``hydra/...`` lists what Hydra offers (its own options,
+    the installed plugins' and conf/hydra/'s files)."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    from adaptive_slam.conf_files import group_options
+
+    if group.startswith("hydra/") and GlobalHydra.instance().is_initialized():
+        names = sorted(set(GlobalHydra.instance().config_loader().get_group_options(group)))
+    else:
+        names = group_options(group)
+    chosen = HydraConfig.get().runtime.choices.get(group) if HydraConfig.initialized() else None
+    items = [f"[{name}]" if name == chosen else name for name in names]
+    return ", ".join(items if chosen in names else ["[none]", *items])
+
+
+OmegaConf.register_new_resolver("train_options", _train_options, replace=True)
 
 # conf/hydra/launcher/joblib.yaml (and submitit_slurm.yaml, ray.yaml when their plugins are
 # installed) replaces the plugin's config of the same name. Hydra then also validates it against
