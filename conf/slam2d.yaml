@@ -102,3 +102,11 @@ slam:
     loop_sigma_theta_rad: 0.01
     loop_cauchy_k: 3.0
     relinearize_skip: 1
+  grid:                    # map.pgm + map.yaml (ROS map_server / Nav2), from every keyframe's beams
+    resolution_m: 0.05     # cell size
+    p_hit: 0.7             # log-odds update of a beam's end cell (OctoMap's sensor model) ...
+    p_miss: 0.4            # ... and of each cell the beam crosses
+    p_min: 0.12            # clamping of every cell's probability
+    p_max: 0.97
+    occupied_thresh: 0.65  # map.yaml: occupied above this probability
+    free_thresh: 0.196     # ... free below this, unknown between

@@ -140,7 +140,7 @@ def test_slam2d_outputs_are_atomic(csv_default_out: Path) -> None:
     from adaptive_slam.atomic import MANIFEST
 
     names = sorted(p.name for p in csv_default_out.iterdir() if p.name != MANIFEST)
-    assert names == ["map.npy", "map.png", "metrics.json", "trajectory.tum"]
+    assert names == ["map.npy", "map.pgm", "map.png", "map.yaml", "metrics.json", "trajectory.tum"]
     assert sorted(json.loads((csv_default_out / MANIFEST).read_text())) == names
     assert hidden_files(csv_default_out) == []
 

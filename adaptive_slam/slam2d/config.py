@@ -20,6 +20,7 @@ from adaptive_slam.errors import ConfigError
 from adaptive_slam.icp2d.correlative import CorrelativeOptions
 from adaptive_slam.icp2d.matchers import IcpOptions
 from adaptive_slam.slam2d.filters import MapFilterConfig, ScanFilterConfig
+from adaptive_slam.slam2d.occupancy import GridConfig
 from adaptive_slam.slam2d.pose_graph import PoseGraphConfig
 
 Mode = Literal["scan2scan", "scan2map"]
@@ -245,6 +246,7 @@ class Slam2DConfig:
     map_filter: MapFilterConfig = field(default_factory=MapFilterConfig)
     loop_closure: LoopClosureConfig = field(default_factory=LoopClosureConfig)
     pose_graph: PoseGraphConfig = field(default_factory=PoseGraphConfig)
+    grid: GridConfig = field(default_factory=GridConfig)
 
     @property
     def loop_closure_enabled(self) -> bool:

@@ -1,6 +1,7 @@
 """Run the 2D SLAM over a scan log and write its outputs: ``trajectory.tum``, ``map.png``,
-``map.npy`` and ``metrics.json`` (every file written atomically), plus ``groundtruth.tum`` when
-a reference trajectory is given."""
+``map.npy``, the occupancy grid ``map.pgm`` + ``map.yaml`` (:mod:`.occupancy`) and
+``metrics.json`` (every file written atomically), plus ``groundtruth.tum`` when a reference
+trajectory is given."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from adaptive_slam.metrics import ate, relations_from_trajectory, relations_metr
 from adaptive_slam.slam2d.config import Slam2DConfig
 from adaptive_slam.slam2d.diagnostics import loop_diagnostics, reference_at
 from adaptive_slam.slam2d.filters import scan_to_points
+from adaptive_slam.slam2d.occupancy import build_grid, grid_metrics, write_map
 from adaptive_slam.slam2d.pipeline import Slam2D
 from adaptive_slam.slam2d.viewer import SlamViewer
 
@@ -162,7 +164,8 @@ def _relations_fields(values: dict[str, float], source: str) -> dict[str, Any]:
 def write_outputs(
     run: Slam2DRun, out_dir: str | Path, reference: Trajectory2D | None = None
 ) -> dict[str, Path]:
-    """Write trajectory.tum, map.npy, map.png and metrics.json into ``out_dir``, and with a
+    """Write trajectory.tum, map.npy, map.png, map.pgm + map.yaml (the occupancy grid of every
+    keyframe's beams at its final pose) and metrics.json into ``out_dir``, and with a
     ``reference`` groundtruth.tum (see :func:`groundtruth_on_trajectory`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -170,6 +173,8 @@ def write_outputs(
         "trajectory": out / "trajectory.tum",
         "map_npy": out / "map.npy",
         "map_png": out / "map.png",
+        "map_pgm": out / "map.pgm",
+        "map_yaml": out / "map.yaml",
         "metrics": out / "metrics.json",
     }
     write_tum(paths["trajectory"], run.trajectory)
@@ -179,6 +184,10 @@ def write_outputs(
         if len(truth):
             paths["groundtruth"] = out / "groundtruth.tum"
             write_tum(paths["groundtruth"], truth)
+    slam = run.slam
+    grid = build_grid(slam.graph.poses, [kf.points for kf in slam.keyframes], slam.config.grid)
+    write_map(grid, slam.config.grid, paths["map_pgm"], paths["map_yaml"])
+    run.metrics.update(grid_metrics(grid, slam.config.grid))
     map_points = run.slam.global_map()
     with atomic_path(paths["map_npy"]) as tmp, open(tmp, "wb") as handle:
         np.save(handle, map_points)
