@@ -221,6 +221,17 @@ def _check_resume_target(resume: Path, key: str, target: int) -> dict[str, Any]:
     return state
 
 
+def set_threads(num_threads: int) -> None:
+    """``trainer.num_threads`` at a run's start: ``torch.set_num_threads`` (process-wide), for
+    every controller, static included; ``<= 0`` leaves torch's default (one thread per core).
+    One thread (the shipped trainer configs) keeps runs reproducible and the per-decision
+    latency low while other processes share the cores (README, the shared encoder)."""
+    if num_threads > 0:
+        import torch
+
+        torch.set_num_threads(num_threads)
+
+
 def validate(cfg: DictConfig) -> None:
     """Every check of a composed ``train`` config that needs no env: the keys
     (:func:`check_keys`), the values' domains (:func:`check_values`) and, with
@@ -267,6 +278,7 @@ def train(
     ``labels`` (e.g. the group choices) added to it. The config is checked first
     (:func:`validate`), before the env is built."""
     validate(cfg)
+    set_threads(int(cfg.trainer.num_threads))  # before the env: its build runs torch too
     run_dir = Path(run_dir)
     env = make_env(cfg.env)
     try:
