@@ -58,6 +58,8 @@ def _slam2d_overrides(args: argparse.Namespace) -> list[str]:
         "lenient": True if args.lenient else None,
         "progress": False if args.no_progress else None,
         "slam.scan_filter.max_range_m": args.max_range,
+        "scan_topic": args.scan_topic,
+        "odom_topic": args.odom_topic,
     }
     out = []
     for key, value in mapping.items():
@@ -71,8 +73,16 @@ def _slam2d_overrides(args: argparse.Namespace) -> list[str]:
     return out + list(args.overrides)
 
 
-def load_log(spec: str, *, lenient: bool = False, seed: int = 0) -> Any:
-    """Read a scan log: a path (CARMEN, RPLIDAR CSV or folder) or ``sim:hallway`` / ``sim:room``."""
+def load_log(
+    spec: str,
+    *,
+    lenient: bool = False,
+    seed: int = 0,
+    scan_topic: str = "/scan",
+    odom_topic: str = "/odom",
+) -> Any:
+    """Read a scan log: a path (CARMEN, RPLIDAR CSV or folder, ROS 2 bag with its topics
+    ``scan_topic`` and ``odom_topic``, empty: none) or ``sim:hallway`` / ``sim:room``."""
     from adaptive_slam.datasets import ScanLog, read_scan_log
 
     if spec.startswith("sim:"):
@@ -86,7 +96,7 @@ def load_log(spec: str, *, lenient: bool = False, seed: int = 0) -> Any:
             )
         run = simulate_run(worlds[name](seed), seed=seed)
         return ScanLog(scans=run.scans, path=Path(spec))
-    return read_scan_log(spec, lenient=lenient)
+    return read_scan_log(spec, lenient=lenient, scan_topic=scan_topic, odom_topic=odom_topic)
 
 
 def load_reference(spec: str, scan_log: Any) -> Any:
@@ -122,7 +132,13 @@ def cmd_slam2d(args: argparse.Namespace) -> int:
 
     cfg = build_dataclass(Slam2DCommandConfig, _compose("slam2d", _slam2d_overrides(args)))
     with OutputSet(cfg.out) as outputs:  # the output location is proven before any work
-        scan_log = load_log(cfg.log, lenient=cfg.lenient, seed=cfg.seed)
+        scan_log = load_log(
+            cfg.log,
+            lenient=cfg.lenient,
+            seed=cfg.seed,
+            scan_topic=cfg.scan_topic,
+            odom_topic=cfg.odom_topic,
+        )
         reference = load_reference(cfg.reference, scan_log) if cfg.reference else None
         relations = read_relations(cfg.relations) if cfg.relations else None
         viewer = None
@@ -427,8 +443,8 @@ def build_parser() -> argparse.ArgumentParser:
     _from_config(
         p.add_argument(
             "--log",
-            help="CARMEN log (.log/.gz), RPLIDAR CSV or folder, or "
-            "sim:hallway / sim:room (simulated)",
+            help="CARMEN log (.log/.gz), RPLIDAR CSV or folder, ROS 2 bag (folder, .mcap or "
+            ".db3), or sim:hallway / sim:room (simulated)",
         ),
         cfg,
         "log",
@@ -530,6 +546,23 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         cfg,
         "lenient",
+    )
+    _from_config(
+        p.add_argument(
+            "--scan-topic", metavar="TOPIC", help="a ROS 2 bag's sensor_msgs/msg/LaserScan topic"
+        ),
+        cfg,
+        "scan_topic",
+    )
+    _from_config(
+        p.add_argument(
+            "--odom-topic",
+            metavar="TOPIC",
+            help="a ROS 2 bag's nav_msgs/msg/Odometry topic ('' for none)",
+        ),
+        cfg,
+        "odom_topic",
+        {"": "none"},
     )
     p.add_argument(
         "--no-progress",

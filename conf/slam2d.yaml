@@ -9,6 +9,8 @@ relations: null         # Freiburg .relations file
 relations_time_offset_s: 0.0      # subtracted from the relations' timestamps (a log re-timed)
 relations_time_tolerance_s: 0.001 # a relation's end matches the scan nearest in time within this
 lenient: false          # skip and count malformed log lines instead of stopping
+scan_topic: /scan       # a ROS 2 bag's sensor_msgs/msg/LaserScan topic
+odom_topic: /odom       # a ROS 2 bag's nav_msgs/msg/Odometry topic ("" for none)
 view: false             # live matplotlib window
 snapshot_every: 0       # >0: headless PNG snapshots every N scans under OUT/snapshots
 progress: true

@@ -1,8 +1,9 @@
-"""2D laser datasets: CARMEN logs, RPLIDAR CSV scans and Freiburg relations files.
+"""2D laser datasets: CARMEN logs, RPLIDAR CSV scans, ROS 2 bags and Freiburg relations files.
 
-``read_scan_log`` picks the reader from the path: a directory is a folder of RPLIDAR CSV scans (one
-scan per file), a ``.csv`` file an RPLIDAR CSV, anything else (``.log``, ``.clf``, ``.gz``, …) a
-CARMEN log.
+``read_scan_log`` picks the reader from the path: a ROS 2 bag (a folder with ``metadata.yaml``
+or a ``.mcap`` / ``.db3`` file, :mod:`.rosbag`), another directory a folder of RPLIDAR CSV scans
+(one scan per file), a ``.csv`` file an RPLIDAR CSV, anything else (``.log``, ``.clf``, ``.gz``,
+…) a CARMEN log.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 from adaptive_slam.datasets.carmen import read_carmen
 from adaptive_slam.datasets.log import ScanLog
 from adaptive_slam.datasets.relations import Relations, read_relations, write_relations
+from adaptive_slam.datasets.rosbag import is_ros2_bag, read_ros2_bag
 from adaptive_slam.datasets.rplidar_csv import read_rplidar_csv, read_rplidar_folder
 from adaptive_slam.datasets.scan import LaserScan
 
@@ -23,18 +25,28 @@ __all__ = [
     "read_relations",
     "read_rplidar_csv",
     "read_rplidar_folder",
+    "read_ros2_bag",
     "read_scan_log",
     "write_relations",
 ]
 
 
-def read_scan_log(path: str | Path, *, lenient: bool = False) -> ScanLog:
+def read_scan_log(
+    path: str | Path,
+    *,
+    lenient: bool = False,
+    scan_topic: str = "/scan",
+    odom_topic: str | None = "/odom",
+) -> ScanLog:
     """Read a 2D laser log, choosing the reader from the path (see the module docstring).
 
     ``lenient`` is passed on: malformed lines are skipped and counted instead of raising
-    ``InputFormatError``. The suffix test is case-insensitive.
+    ``InputFormatError``. The suffix test is case-insensitive. ``scan_topic`` and
+    ``odom_topic`` pick a ROS 2 bag's topics (``odom_topic`` empty: no odometry).
     """
     path = Path(path)
+    if is_ros2_bag(path):
+        return read_ros2_bag(path, scan_topic=scan_topic, odom_topic=odom_topic, lenient=lenient)
     if path.is_dir():
         return read_rplidar_folder(path, lenient=lenient)
     if path.suffix.lower() == ".csv":

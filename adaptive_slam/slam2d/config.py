@@ -275,6 +275,8 @@ class Slam2DCommandConfig:
     relations_time_offset_s: float = 0.0
     relations_time_tolerance_s: float = 1e-3
     lenient: bool = False
+    scan_topic: str = "/scan"
+    odom_topic: str = "/odom"
     view: bool = False
     snapshot_every: int = 0
     progress: bool = True
