@@ -363,3 +363,12 @@ def test_race_env_engine_override_is_checked() -> None:
 
     with pytest.raises(ConfigError, match=r"env\.engine='gcip'.*gicp"):
         make_race_env(engine="gcip")
+
+
+def test_race_env_motion_prior_override_is_checked() -> None:
+    # env.motion_prior replaces the frontend file's motion prior; a wrong name is refused
+    # before the prior map is surveyed
+    from adaptive_slam.envs.race import make_race_env
+
+    with pytest.raises(ConfigError, match=r"env\.motion_prior='kalman'.*imu"):
+        make_race_env(motion_prior="kalman")

@@ -157,6 +157,7 @@ class RaceEnvSchema:
     track: str = MISSING
     frontend: str = MISSING
     engine: str | None = MISSING
+    motion_prior: str | None = MISSING
     reward: Any = MISSING
     context: Context = MISSING
     seed: int = MISSING

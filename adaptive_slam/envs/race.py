@@ -22,7 +22,12 @@ from adaptive_slam.config_build import build_dataclass
 from adaptive_slam.envs.param_adapt import ParamAdaptEnv
 from adaptive_slam.envs.reward import RewardConfig
 from adaptive_slam.errors import ConfigError
-from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig, ImuStream
+from adaptive_slam.lidar.localizer import (
+    MOTION_PRIORS,
+    AdaptiveLocalizer,
+    FrontEndConfig,
+    ImuStream,
+)
 from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, scan_motion, scans_of_drive
 from adaptive_slam.lidar.registration import ENGINES
 from adaptive_slam.sim.vehicle import Drive
@@ -103,6 +108,7 @@ def make_race_env(
     track: str = "IMS",
     frontend: str = "initial_tuned",
     engine: str | None = None,
+    motion_prior: str | None = None,
     reward: RewardConfig | None = None,
     context: str = "constrainability",
     seed: int = 0,
@@ -117,13 +123,18 @@ def make_race_env(
     """The race-track parameter-adaptation environment.
 
     ``frontend`` names the starting configuration (``conf/frontend/``), ``engine`` replaces its
-    registration engine (a name of ``lidar.registration.ENGINES``); ``scenario`` overrides
+    registration engine (a name of ``lidar.registration.ENGINES``), ``motion_prior`` its
+    motion prior (``constant_velocity`` or ``imu``); ``scenario`` overrides
     :class:`ScenarioConfig` keys (e.g. ``{"world": {"ground_roughness_m": 0.03}}``); ``laps`` is
     informational for the trainer (one episode = one lap); ``standstill_s`` the warm-start
     standstill before the first lap."""
     del laps  # one episode per lap; the trainer decides how many steps to run
     if engine is not None and engine not in ENGINES:  # checked before the (slow) map survey
         raise ConfigError(f"env.engine={engine!r}: use one of {', '.join(ENGINES)}")
+    if motion_prior is not None and motion_prior not in MOTION_PRIORS:
+        raise ConfigError(
+            f"env.motion_prior={motion_prior!r}: use one of {', '.join(MOTION_PRIORS)}"
+        )
     values: dict[str, Any] = {"track": track, **(scenario or {})}
     scen_cfg = build_dataclass(ScenarioConfig, values, "env.scenario")
     scen = RaceScenario(scen_cfg, map_cache=Path(map_cache) if map_cache else None)
@@ -131,6 +142,8 @@ def make_race_env(
     fe = load_frontend(frontend)
     if engine is not None:
         fe = dataclasses.replace(fe, engine=engine)
+    if motion_prior is not None:
+        fe = dataclasses.replace(fe, motion_prior=motion_prior)
     source = RaceLapSource(scen, seed=seed, standstill_s=standstill_s)
 
     def factory(src: Any) -> AdaptiveLocalizer:

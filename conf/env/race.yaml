@@ -11,7 +11,8 @@ env:
   _target_: adaptive_slam.envs.race.make_race_env
   track: IMS                   # a name of ../shared/data/tracks (embedded: IMS) or a TUMFTM csv
   frontend: initial_tuned      # the starting parameters: a file of conf/frontend/
-  engine: null                 # registration engine (null: the frontend file's, p2pl); e.g. gicp
+  engine: null                 # registration engine (null: the frontend file's, gicp); e.g. p2pl
+  motion_prior: null           # null: the frontend file's (constant_velocity); imu: IMU-propagated
   reward: ${reward}
   context: ${controller.context}
   seed: ${seed}
