@@ -60,6 +60,7 @@ def _slam2d_overrides(args: argparse.Namespace) -> list[str]:
         "slam.scan_filter.max_range_m": args.max_range,
         "scan_topic": args.scan_topic,
         "odom_topic": args.odom_topic,
+        "localization.map": args.localize_on,
     }
     out = []
     for key, value in mapping.items():
@@ -131,6 +132,8 @@ def cmd_slam2d(args: argparse.Namespace) -> int:
     from adaptive_slam.slam2d.viewer import SlamViewer
 
     cfg = build_dataclass(Slam2DCommandConfig, _compose("slam2d", _slam2d_overrides(args)))
+    if cfg.localization.map is not None:
+        return _localize_on_map(cfg)
     with OutputSet(cfg.out) as outputs:  # the output location is proven before any work
         scan_log = load_log(
             cfg.log,
@@ -182,6 +185,51 @@ def cmd_slam2d(args: argparse.Namespace) -> int:
     summary = {k: run.metrics[k] for k in keys if k in run.metrics}
     print(json.dumps(summary, indent=2))
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+def _localize_on_map(cfg: Any) -> int:
+    """``slam2d --localize-on DIR``: track the log on DIR's saved map; write trajectory.tum,
+    metrics.json (and groundtruth.tum with a reference) as one set."""
+    from adaptive_slam.atomic import OutputSet
+    from adaptive_slam.errors import ConfigError
+    from adaptive_slam.slam2d.localize_map import (
+        read_saved_map,
+        run_localization,
+        write_localization_outputs,
+    )
+
+    map_dir = Path(cfg.localization.map)
+    if Path(cfg.out).resolve() == map_dir.resolve():
+        raise ConfigError(f"--out {cfg.out}: must differ from --localize-on (it holds the map)")
+    if cfg.view or cfg.snapshot_every > 0 or cfg.relations:
+        raise ConfigError("--localize-on: --view, --snapshot-every and --relations are for mapping")
+    map_points = read_saved_map(map_dir)  # before any work, like the output location
+    with OutputSet(cfg.out) as outputs:
+        scan_log = load_log(
+            cfg.log,
+            lenient=cfg.lenient,
+            seed=cfg.seed,
+            scan_topic=cfg.scan_topic,
+            odom_topic=cfg.odom_topic,
+        )
+        reference = load_reference(cfg.reference, scan_log) if cfg.reference else None
+        trajectory, metrics = run_localization(
+            scan_log,
+            map_points,
+            cfg.slam,
+            cfg.localization.initial_pose,
+            map_dir=map_dir,
+            reference=reference,
+        )
+        _check_processed(metrics, cfg)
+        with outputs.writing() as staging:
+            written = write_localization_outputs(staging, trajectory, metrics, reference)
+        committed = outputs.commit()
+        paths = [committed[p.name] for p in written.values()]
+    keys = ("n_scans", "n_skipped_scans", "scans_per_second", "localization_inlier_ratio_mean")
+    print(json.dumps({k: metrics[k] for k in (*keys, "ate_rmse_m") if k in metrics}, indent=2))
+    print(f"wrote {', '.join(str(p) for p in paths)}")
     return 0
 
 
@@ -546,6 +594,17 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         cfg,
         "lenient",
+    )
+    _from_config(
+        p.add_argument(
+            "--localize-on",
+            metavar="DIR",
+            help="track the log on the map of an earlier slam2d --out DIR (no map update, no "
+            "keyframes; start pose: localization.initial_*)",
+        ),
+        cfg,
+        "localization.map",
+        {None: "none, map as usual"},
     )
     _from_config(
         p.add_argument(

@@ -15,6 +15,11 @@ view: false             # live matplotlib window
 snapshot_every: 0       # >0: headless PNG snapshots every N scans under OUT/snapshots
 progress: true
 seed: 0                 # seed of the simulated logs
+localization:           # --localize-on DIR: track the log on DIR/map.npy (no map update)
+  map: null             # a slam2d output folder; null: map as usual
+  initial_x_m: 0.0      # the first scan's search starts here, in that map's frame
+  initial_y_m: 0.0
+  initial_theta_rad: 0.0
 slam:
   scan_filter:
     min_range_m: 0.1

@@ -256,6 +256,25 @@ class Slam2DConfig:
         return self.tracking.mode == "scan2map"
 
 
+@domains(initial_x_m=FINITE, initial_y_m=FINITE, initial_theta_rad=FINITE)
+@dataclass(frozen=True)
+class LocalizationConfig:
+    """``slam2d --localize-on``: ``map`` is a ``slam2d`` output folder to localize on
+    (``None``: map as usual); the log's first scan starts the search at ``[initial_x_m,
+    initial_y_m, initial_theta_rad]`` in that map's frame (the mapping run's first scan is the
+    origin). See :mod:`adaptive_slam.slam2d.localize_map`."""
+
+    map: str | None = None
+    initial_x_m: float = 0.0
+    initial_y_m: float = 0.0
+    initial_theta_rad: float = 0.0
+
+    @property
+    def initial_pose(self) -> np.ndarray:
+        """[x, y, theta] of the first scan's search centre."""
+        return np.array([self.initial_x_m, self.initial_y_m, self.initial_theta_rad])
+
+
 @domains(
     relations_time_offset_s=FINITE,
     relations_time_tolerance_s=POSITIVE,
@@ -282,3 +301,4 @@ class Slam2DCommandConfig:
     progress: bool = True
     seed: int = 0
     slam: Slam2DConfig = field(default_factory=Slam2DConfig)
+    localization: LocalizationConfig = field(default_factory=LocalizationConfig)

@@ -1,0 +1,250 @@
+"""Localization on a saved map: track a log against the ``map.npy`` an earlier ``slam2d`` run
+wrote (``adaptive-slam slam2d --localize-on DIR``), with no map update and no keyframe.
+
+Each scan is filtered as in the SLAM, predicted from the log's odometry (``use_odometry`` and a
+scan that has it; constant velocity otherwise) and aligned to the fixed map by the SLAM's ICP
+variant from the prediction. A match is good when at least ``good_match_ratio`` of the scan's
+points lie within ``inlier_distance_m`` of the map; otherwise, and for the first scan (whose
+pose is only the configured initial pose), the correlative search runs over its window around
+the prediction and ICP refines its best pose; of the two results the one ranked higher (inlier
+ratio less the prior weight per metre from the prediction, as in the SLAM) is kept. The map
+frame is the mapping run's: its first scan's sensor pose is the origin.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adaptive_slam.datasets.log import ScanLog
+from adaptive_slam.datasets.scan import LaserScan
+from adaptive_slam.errors import InputFormatError
+from adaptive_slam.geometry import se2
+from adaptive_slam.geometry.trajectory import Trajectory2D
+from adaptive_slam.icp2d.correlative import LikelihoodGrid, correlative_match
+from adaptive_slam.icp2d.matchers import register
+from adaptive_slam.icp2d.target import TargetCloud
+from adaptive_slam.slam2d.config import Slam2DConfig
+from adaptive_slam.slam2d.filters import scan_to_points
+
+FloatArray = NDArray[np.float64]
+
+#: The file of a ``slam2d`` output folder that localization reads.
+MAP_FILE = "map.npy"
+
+
+def read_saved_map(folder: str | Path) -> FloatArray:
+    """The map points (N, 2) of a ``slam2d`` output folder (its ``map.npy``); raises
+    ``InputFormatError`` naming the file when it is missing or not an (N, 2) finite array."""
+    path = Path(folder) / MAP_FILE
+    if not path.is_file():
+        raise InputFormatError(path, None, "no saved map here (--localize-on takes a slam2d --out)")
+    try:
+        points = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise InputFormatError(path, None, f"not a NumPy array file ({exc})") from None
+    if points.ndim != 2 or points.shape[1] != 2 or not np.issubdtype(points.dtype, np.number):
+        raise InputFormatError(path, None, f"expected N x 2 map points, got shape {points.shape}")
+    points = np.asarray(points, dtype=float)
+    if not np.all(np.isfinite(points)):
+        raise InputFormatError(path, None, "NaN or infinite map point")
+    if len(points) < 3:
+        raise InputFormatError(path, None, f"{len(points)} map points; at least 3 are needed")
+    return points
+
+
+@dataclass
+class LocalizedScan:
+    """One scan's result: its ``pose`` in the map frame, the share of its points within the
+    inlier distance of the map, and whether the correlative search gave the pose."""
+
+    pose: FloatArray
+    inlier_ratio: float
+    correlative: bool
+
+
+@dataclass
+class MapLocalizer:
+    """Tracks scans against fixed ``map_points`` (N, 2); see the module docstring."""
+
+    map_points: FloatArray
+    config: Slam2DConfig
+    initial_pose: FloatArray
+    counters: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        t = self.config.tracking
+        self.target = TargetCloud(self.map_points, normal_neighbours=t.icp.normal_neighbours)
+        self.pose = np.asarray(self.initial_pose, dtype=float).reshape(3).copy()
+        self._motion = np.zeros(3)
+        self._last_odom: FloatArray | None = None
+        self._started = False
+        for key in ("n_skipped_scans", "n_correlative", "n_correlative_used", "n_poor_matches"):
+            self.counters.setdefault(key, 0)
+
+    def step(self, scan: LaserScan) -> LocalizedScan | None:
+        """Localize one scan (``None``: too few beams after filtering; skipped and counted)."""
+        points, _ = scan_to_points(scan, self.config.scan_filter)
+        if len(points) < self.config.scan_filter.min_points:
+            self.counters["n_skipped_scans"] += 1
+            return None
+        prediction, weight = self._predict(scan)
+        t = self.config.tracking
+        best = None
+        if self._started:
+            best = self._refine(points, prediction)
+        if best is None or best[1] < t.good_match_ratio:
+            if best is not None:
+                self.counters["n_poor_matches"] += 1
+            alt = self._correlative(points, prediction)
+            if best is None or self._rank(alt, prediction, weight) > self._rank(
+                best, prediction, weight
+            ):
+                self.counters["n_correlative_used"] += 1
+                best = (alt[0], alt[1], True)
+        assert best is not None
+        pose, ratio, used_correlative = best
+        if self._started:
+            self._motion = se2.between(self.pose, pose)
+        self.pose, self._started = pose, True
+        return LocalizedScan(pose.copy(), ratio, used_correlative)
+
+    def _predict(self, scan: LaserScan) -> tuple[FloatArray, float | None]:
+        t = self.config.tracking
+        if t.use_odometry and scan.odometry is not None:
+            odom = np.asarray(scan.odometry, dtype=float)
+            last, self._last_odom = self._last_odom, odom
+            if last is not None:
+                return se2.compose(
+                    self.pose, se2.between(last, odom)
+                ), t.odometry_prior_weight_per_m
+        return se2.compose(self.pose, self._motion), t.prior_weight_per_m
+
+    def _refine(self, points: FloatArray, guess: FloatArray) -> tuple[FloatArray, float, bool]:
+        t = self.config.tracking
+        icp = register(points, self.target, guess, variant=t.variant, options=t.icp)
+        pose = icp.transform if icp.success else guess
+        dist, _ = self.target.nearest(se2.transform_points(pose, points))
+        return np.asarray(pose, dtype=float), float(np.mean(dist <= t.inlier_distance_m)), False
+
+    def _correlative(
+        self, points: FloatArray, centre: FloatArray
+    ) -> tuple[FloatArray, float, bool]:
+        self.counters["n_correlative"] += 1
+        opts = self.config.tracking.correlative
+        src = points[np.einsum("ij,ij->i", points, points) <= opts.max_range_m**2]
+        if len(src) < 3:
+            src = points
+        reach = float(np.sqrt((src**2).sum(axis=1).max())) + opts.window_xy_m
+        near = self.map_points[np.hypot(*(self.map_points - centre[:2]).T) <= reach]
+        grid = LikelihoodGrid(near if len(near) >= 3 else self.map_points, opts, opts.window_xy_m)
+        coarse = correlative_match(src, grid, centre, opts)
+        pose, ratio, _ = self._refine(points, coarse.transform)
+        return pose, ratio, True
+
+    def _rank(
+        self, match: tuple[FloatArray, float, bool], prediction: FloatArray, weight: float | None
+    ) -> float:
+        if weight is None:
+            return match[1]
+        d = se2.between(prediction, match[0])
+        dist = float(np.hypot(d[0], d[1])) + self.config.tracking.prior_m_per_rad * abs(d[2])
+        return match[1] - weight * dist
+
+
+def localize_log(
+    log: ScanLog, map_points: FloatArray, config: Slam2DConfig, initial_pose: FloatArray
+) -> tuple[list[LaserScan], FloatArray, MapLocalizer, list[LocalizedScan]]:
+    """Localize every scan of ``log`` on ``map_points``: the scans used, their poses (M, 3),
+    the localizer (its counters) and the per-scan results."""
+    loc = MapLocalizer(map_points, config, initial_pose)
+    used: list[LaserScan] = []
+    results: list[LocalizedScan] = []
+    for scan in log.scans:
+        result = loc.step(scan)
+        if result is not None:
+            used.append(scan)
+            results.append(result)
+    poses = np.array([r.pose for r in results]).reshape(-1, 3)
+    return used, poses, loc, results
+
+
+def localization_metrics(results: list[LocalizedScan], loc: MapLocalizer) -> dict[str, Any]:
+    """The localization fields of ``metrics.json``."""
+    ratios = np.array([r.inlier_ratio for r in results])
+    return {
+        "localization_inlier_ratio_mean": float(ratios.mean()) if len(ratios) else 0.0,
+        "localization_inlier_ratio_min": float(ratios.min()) if len(ratios) else 0.0,
+        "localization_poor_matches": loc.counters["n_poor_matches"],
+        "localization_correlative_searches": loc.counters["n_correlative"],
+        "localization_correlative_used": loc.counters["n_correlative_used"],
+    }
+
+
+def write_localization_outputs(
+    out_dir: str | Path,
+    trajectory: Trajectory2D,
+    metrics: dict[str, Any],
+    reference: Trajectory2D | None = None,
+) -> dict[str, Path]:
+    """Write trajectory.tum, with a ``reference`` groundtruth.tum, and metrics.json into
+    ``out_dir`` (the map is the saved one: no map file is written)."""
+    from adaptive_slam.atomic import write_json
+    from adaptive_slam.geometry.trajectory import write_tum
+    from adaptive_slam.slam2d.run import groundtruth_on_trajectory
+
+    out = Path(out_dir)
+    paths = {"trajectory": out / "trajectory.tum", "metrics": out / "metrics.json"}
+    write_tum(paths["trajectory"], trajectory)
+    if reference is not None:
+        truth = groundtruth_on_trajectory(reference, trajectory)
+        metrics["groundtruth_poses"] = len(truth)
+        if len(truth):
+            paths["groundtruth"] = out / "groundtruth.tum"
+            write_tum(paths["groundtruth"], truth)
+    write_json(paths["metrics"], metrics)
+    return paths
+
+
+def run_localization(
+    log: ScanLog,
+    map_points: FloatArray,
+    config: Slam2DConfig,
+    initial_pose: FloatArray,
+    *,
+    map_dir: str | Path = "",
+    reference: Trajectory2D | None = None,
+) -> tuple[Trajectory2D, dict[str, Any]]:
+    """Localize ``log`` on ``map_points``; its trajectory (on the scans' time base, as the
+    SLAM's) and the metrics record (with ATE/RPE against ``reference``)."""
+    from adaptive_slam.datasets.log import scan_times
+    from adaptive_slam.slam2d.run import _trajectory_metrics
+
+    start = time.perf_counter()
+    used, poses, loc, results = localize_log(log, map_points, config, initial_pose)
+    seconds = time.perf_counter() - start
+    trajectory = Trajectory2D(scan_times(used), poses)
+    metrics: dict[str, Any] = {
+        "log": str(log.path),
+        "mode": "localize",
+        "map": str(map_dir),
+        "map_points": int(len(map_points)),
+        "initial_pose": [float(v) for v in np.asarray(initial_pose, dtype=float)],
+        "variant": config.tracking.variant,
+        "use_odometry": config.tracking.use_odometry,
+        "n_scans": len(log),
+        "n_skipped_scans": loc.counters["n_skipped_scans"],
+        "n_malformed_lines": log.n_malformed_lines,
+        "seconds_total": seconds,
+        "scans_per_second": len(log) / seconds if seconds > 0 else float("inf"),
+        "path_length_m": trajectory.path_length_m,
+        **localization_metrics(results, loc),
+    }
+    if reference is not None and len(trajectory) >= 3:
+        metrics.update(_trajectory_metrics(reference, trajectory))
+    return trajectory, metrics

@@ -1,0 +1,126 @@
+"""``adaptive-slam slam2d --localize-on DIR``: tracking a log on the map an earlier run saved
+(``adaptive_slam.slam2d.localize_map``). The map is a ``sim:room`` mapping run; the localized
+log is another drive through the same room (other sensor and odometry noise), started part-way
+round, from an initial pose that is off by 0.25 m and 6°."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adaptive_slam.cli import main
+from adaptive_slam.datasets import ScanLog
+from adaptive_slam.geometry import se2
+from adaptive_slam.sim import make_room, simulate_run
+from adaptive_slam.slam2d.config import Slam2DConfig
+from adaptive_slam.slam2d.localize_map import read_saved_map, run_localization
+
+SKIP = 25  # the localized drive starts this many scans into the route
+
+
+@pytest.fixture(scope="module")
+def map_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("map") / "room"
+    assert main(["slam2d", "--log", "sim:room", "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+def files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+
+
+def test_a_second_drive_is_tracked_in_the_map_frame_from_a_wrong_start(map_dir: Path) -> None:
+    mapping = simulate_run(make_room(0), seed=0)  # the run map_dir was made from (sim:room)
+    drive = simulate_run(make_room(0), seed=3)  # same room, other noise
+    to_map = se2.inverse(mapping.ground_truth.poses[0])  # the map frame: its first scan's
+    truth = se2.compose_many(np.repeat(to_map[None], len(drive), 0), drive.ground_truth.poses)
+    log = ScanLog(drive.scans[SKIP:], Path("sim:room seed 3"))
+    start = se2.compose(truth[SKIP], np.array([0.25, -0.2, 0.1]))  # 0.32 m, 5.7° off
+    config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
+    before = files(map_dir)
+    trajectory, metrics = run_localization(log, read_saved_map(map_dir), config, start)
+    assert files(map_dir) == before  # the saved map is only read
+    assert len(trajectory) == len(log) == metrics["n_scans"]
+    err = se2.between_many(truth[SKIP:], trajectory.poses)
+    # in the map frame, no alignment: measured 5.3 mm / 0.10° worst
+    assert np.hypot(err[:, 0], err[:, 1]).max() < 0.03
+    assert np.degrees(np.abs(err[:, 2])).max() < 0.5
+    assert metrics["localization_correlative_used"] >= 1  # the first scan's search fixed the start
+    assert metrics["localization_inlier_ratio_min"] > 0.9
+    assert "n_keyframes" not in metrics and metrics["mode"] == "localize"
+
+
+def test_without_the_search_the_wrong_start_would_stay(map_dir: Path) -> None:
+    """The same start with ICP alone (a zero correlative window) does not recover: the search
+    is what the first scan needs."""
+    mapping = simulate_run(make_room(0), seed=0)
+    drive = simulate_run(make_room(0), seed=3)
+    to_map = se2.inverse(mapping.ground_truth.poses[0])
+    truth0 = se2.compose(to_map, drive.ground_truth.poses[SKIP])
+    start = se2.compose(truth0, np.array([0.0, 0.0, 0.6]))  # 34°: beyond ICP's basin
+    base = Slam2DConfig()
+    log = ScanLog(drive.scans[SKIP : SKIP + 5], Path("sim"))
+    tracking = replace(base.tracking, use_odometry=True)
+    found, _ = run_localization(
+        log, read_saved_map(map_dir), replace(base, tracking=tracking), start
+    )
+    assert np.hypot(*se2.between(truth0, found.poses[0])[:2]) < 0.05
+    narrow = replace(tracking, correlative=replace(tracking.correlative, window_theta_rad=0.02))
+    lost, _ = run_localization(log, read_saved_map(map_dir), replace(base, tracking=narrow), start)
+    assert abs(se2.between(truth0, lost.poses[0])[2]) > 0.3
+
+
+def test_cli_localize_on_writes_trajectory_metrics_and_groundtruth(
+    map_dir: Path, tmp_path: Path
+) -> None:
+    from adaptive_slam.atomic import MANIFEST
+
+    out = tmp_path / "loc"
+    argv = ["slam2d", "--log", "sim:room", "--localize-on", str(map_dir), "--out", str(out)]
+    assert main([*argv, "--reference", "log", "--no-progress", "--use-odometry"]) == 0
+    names = sorted(p.name for p in out.iterdir() if p.name != MANIFEST)
+    assert names == ["groundtruth.tum", "metrics.json", "trajectory.tum"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["map"] == str(map_dir) and metrics["n_scans"] == 103
+    assert metrics["ate_rmse_m"] < 0.02  # measured 0.002 m
+    assert metrics["use_odometry"] is True
+
+
+def one_line(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    return err[0]
+
+
+def test_a_folder_without_a_map_is_one_line_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def refuse(*_: object, **__: object) -> None:
+        raise AssertionError("the log was read before the map was checked")
+
+    monkeypatch.setattr("adaptive_slam.cli.load_log", refuse)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    out = tmp_path / "out"
+    argv = ["slam2d", "--log", "sim:room", "--localize-on", str(empty), "--out", str(out)]
+    assert main([*argv, "--no-progress"]) == 2
+    assert str(empty / "map.npy") in one_line(capsys)
+    assert not out.exists()
+    (empty / "map.npy").write_bytes(b"not numpy")
+    assert main([*argv, "--no-progress"]) == 2
+    assert str(empty / "map.npy") in one_line(capsys)
+    np.save(empty / "map.npy", np.zeros((5, 3)))
+    assert main([*argv, "--no-progress"]) == 2
+    assert "expected N x 2 map points" in one_line(capsys)
+
+
+def test_out_must_not_be_the_map_folder(map_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    before = files(map_dir)
+    argv = ["slam2d", "--log", "sim:room", "--localize-on", str(map_dir), "--out", str(map_dir)]
+    assert main([*argv, "--no-progress"]) == 2
+    assert "must differ from --localize-on" in one_line(capsys)
+    assert files(map_dir) == before
