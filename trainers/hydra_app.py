@@ -59,10 +59,10 @@ def _train_options(group: str) -> str:
 
 OmegaConf.register_new_resolver("train_options", _train_options, replace=True)
 
-# conf/hydra/launcher/joblib.yaml (and submitit_slurm.yaml, ray.yaml when their plugins are
-# installed) replaces the plugin's config of the same name. Hydra then also validates it against
-# the plugin's schema and warns that this matching by name is deprecated; the files list every key
-# they pass, so they do not depend on it, and the warning is only noise in every job's output.
+# Each file of conf/hydra/launcher/ (ray.yaml when its plugin is installed) replaces the plugin's
+# config of the same name. Hydra then also validates it against the plugin's schema and warns
+# that this matching by name is deprecated; the files list every key they pass, so they do not
+# depend on it, and the warning is only noise in every job's output.
 warnings.filterwarnings(
     "ignore", message=r"(?s).*is validated against ConfigStore schema with the same name"
 )

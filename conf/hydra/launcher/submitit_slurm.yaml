@@ -1,7 +1,7 @@
 # Slurm sweeps: `adaptive-slam train -m hydra/launcher=submitit_slurm seed=0,1,2 ...` submits one
-# job per run as a Slurm array. Needs `pip install hydra-submitit-launcher` (not a dependency);
-# without it, a sweep that selects this file stops with "Unknown plugin class : ...SlurmLauncher",
-# and nothing else changes. This file replaces the plugin's `submitit_slurm` config: keys not set
+# job per run as a Slurm array (hydra-submitit-launcher is a dependency; hydra/launcher=
+# submitit_local runs the same submission path on this machine, tests/test_launchers.py runs a
+# sweep through it). This file replaces the plugin's `submitit_slurm` config: keys not set
 # here are not passed to sbatch (see the plugin's SlurmQueueConf for the others, e.g. qos, gres).
 # Set the cluster's values on the command line: hydra.launcher.partition=gpu hydra.launcher.account=me
 _target_: hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher
