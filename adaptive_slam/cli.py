@@ -221,6 +221,7 @@ def _localize_on_map(cfg: Any) -> int:
             cfg.localization.initial_pose,
             map_dir=map_dir,
             reference=reference,
+            global_search=cfg.localization.global_search,
         )
         _check_processed(metrics, cfg)
         with outputs.writing() as staging:

@@ -20,6 +20,7 @@ localization:           # --localize-on DIR: track the log on DIR/map.npy (no ma
   initial_x_m: 0.0      # the first scan's search starts here, in that map's frame
   initial_y_m: 0.0
   initial_theta_rad: 0.0
+  global_search: false  # true: the start is unknown (kidnapped robot), searched over the whole map
 slam:
   scan_filter:
     min_range_m: 0.1

@@ -124,3 +124,22 @@ def test_out_must_not_be_the_map_folder(map_dir: Path, capsys: pytest.CaptureFix
     assert main([*argv, "--no-progress"]) == 2
     assert "must differ from --localize-on" in one_line(capsys)
     assert files(map_dir) == before
+
+
+def test_kidnapped_start_is_found_by_the_global_search(map_dir: Path) -> None:
+    mapping = simulate_run(make_room(0), seed=0)
+    drive = simulate_run(make_room(0), seed=3)
+    to_map = se2.inverse(mapping.ground_truth.poses[0])
+    truth = se2.compose_many(np.repeat(to_map[None], len(drive), 0), drive.ground_truth.poses)
+    start = SKIP + 30  # across the room from the mapping run's start
+    log = ScanLog(drive.scans[start : start + 10], Path("sim"))
+    config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
+    unknown = np.array([0.0, 0.0, 0.0])
+    assert np.hypot(*se2.between(unknown, truth[start])[:2]) > 2.0  # far beyond the window
+    points = read_saved_map(map_dir)
+    found, metrics = run_localization(log, points, config, unknown, global_search=True)
+    err = se2.between_many(truth[start : start + 10], found.poses)
+    assert np.hypot(err[:, 0], err[:, 1]).max() < 0.03  # measured 4 mm
+    assert metrics["localization_global_search"] is True
+    lost, _ = run_localization(log, points, config, unknown)  # the local search alone
+    assert np.hypot(*se2.between(truth[start], lost.poses[0])[:2]) > 0.5

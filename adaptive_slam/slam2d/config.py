@@ -262,12 +262,14 @@ class LocalizationConfig:
     """``slam2d --localize-on``: ``map`` is a ``slam2d`` output folder to localize on
     (``None``: map as usual); the log's first scan starts the search at ``[initial_x_m,
     initial_y_m, initial_theta_rad]`` in that map's frame (the mapping run's first scan is the
-    origin). See :mod:`adaptive_slam.slam2d.localize_map`."""
+    origin). With ``global_search`` the initial pose is unknown (a kidnapped robot): the first
+    scan is searched over the whole map. See :mod:`adaptive_slam.slam2d.localize_map`."""
 
     map: str | None = None
     initial_x_m: float = 0.0
     initial_y_m: float = 0.0
     initial_theta_rad: float = 0.0
+    global_search: bool = False
 
     @property
     def initial_pose(self) -> np.ndarray:

@@ -9,6 +9,12 @@ pose is only the configured initial pose), the correlative search runs over its 
 the prediction and ICP refines its best pose; of the two results the one ranked higher (inlier
 ratio less the prior weight per metre from the prediction, as in the SLAM) is kept. The map
 frame is the mapping run's: its first scan's sensor pose is the origin.
+
+With ``global_search`` (a kidnapped robot: the initial pose is unknown), the first scan is
+searched over the whole map instead: the correlative search runs on a likelihood grid of the
+whole map, from start poses tiling the map's bounding box (two search windows apart) and every
+heading (two angular windows apart), and ICP refines the ``GLOBAL_CANDIDATES`` best-scoring
+poses; the one with the most inliers is the start.
 """
 
 from __future__ import annotations
@@ -36,6 +42,8 @@ FloatArray = NDArray[np.float64]
 
 #: The file of a ``slam2d`` output folder that localization reads.
 MAP_FILE = "map.npy"
+#: Poses of the global search refined by ICP.
+GLOBAL_CANDIDATES = 8
 
 
 def read_saved_map(folder: str | Path) -> FloatArray:
@@ -75,6 +83,7 @@ class MapLocalizer:
     map_points: FloatArray
     config: Slam2DConfig
     initial_pose: FloatArray
+    global_search: bool = False
     counters: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -84,7 +93,13 @@ class MapLocalizer:
         self._motion = np.zeros(3)
         self._last_odom: FloatArray | None = None
         self._started = False
-        for key in ("n_skipped_scans", "n_correlative", "n_correlative_used", "n_poor_matches"):
+        for key in (
+            "n_skipped_scans",
+            "n_correlative",
+            "n_correlative_used",
+            "n_poor_matches",
+            "n_global_searches",
+        ):
             self.counters.setdefault(key, 0)
 
     def step(self, scan: LaserScan) -> LocalizedScan | None:
@@ -98,6 +113,8 @@ class MapLocalizer:
         best = None
         if self._started:
             best = self._refine(points, prediction)
+        elif self.global_search:
+            best = self._global(points)
         if best is None or best[1] < t.good_match_ratio:
             if best is not None:
                 self.counters["n_poor_matches"] += 1
@@ -147,6 +164,32 @@ class MapLocalizer:
         pose, ratio, _ = self._refine(points, coarse.transform)
         return pose, ratio, True
 
+    def _global(self, points: FloatArray) -> tuple[FloatArray, float, bool]:
+        """The whole-map search of the first scan (see the module docstring)."""
+        self.counters["n_global_searches"] += 1
+        opts = self.config.tracking.correlative
+        src = points[np.einsum("ij,ij->i", points, points) <= opts.max_range_m**2]
+        if len(src) < 3:
+            src = points
+        grid = LikelihoodGrid(self.map_points, opts, opts.window_xy_m)
+        lo, hi = self.map_points.min(axis=0), self.map_points.max(axis=0)
+        step = 2.0 * opts.window_xy_m
+        xs, ys = (
+            np.arange(a + opts.window_xy_m, b + step, step) for a, b in zip(lo, hi, strict=True)
+        )
+        turn = 2.0 * opts.window_theta_rad
+        thetas = np.arange(-np.pi + opts.window_theta_rad, np.pi, turn)
+        found = [
+            correlative_match(src, grid, np.array([x, y, th]), opts)
+            for x in xs
+            for y in ys
+            for th in thetas
+        ]
+        found.sort(key=lambda r: -r.score)  # stable: ties keep the tiling's order
+        refined = [self._refine(points, r.transform) for r in found[:GLOBAL_CANDIDATES]]
+        pose, ratio, _ = max(refined, key=lambda m: m[1])  # the first on ties
+        return pose, ratio, True
+
     def _rank(
         self, match: tuple[FloatArray, float, bool], prediction: FloatArray, weight: float | None
     ) -> float:
@@ -158,11 +201,15 @@ class MapLocalizer:
 
 
 def localize_log(
-    log: ScanLog, map_points: FloatArray, config: Slam2DConfig, initial_pose: FloatArray
+    log: ScanLog,
+    map_points: FloatArray,
+    config: Slam2DConfig,
+    initial_pose: FloatArray,
+    global_search: bool = False,
 ) -> tuple[list[LaserScan], FloatArray, MapLocalizer, list[LocalizedScan]]:
     """Localize every scan of ``log`` on ``map_points``: the scans used, their poses (M, 3),
     the localizer (its counters) and the per-scan results."""
-    loc = MapLocalizer(map_points, config, initial_pose)
+    loc = MapLocalizer(map_points, config, initial_pose, global_search)
     used: list[LaserScan] = []
     results: list[LocalizedScan] = []
     for scan in log.scans:
@@ -183,6 +230,7 @@ def localization_metrics(results: list[LocalizedScan], loc: MapLocalizer) -> dic
         "localization_poor_matches": loc.counters["n_poor_matches"],
         "localization_correlative_searches": loc.counters["n_correlative"],
         "localization_correlative_used": loc.counters["n_correlative_used"],
+        "localization_global_search": bool(loc.global_search),
     }
 
 
@@ -219,6 +267,7 @@ def run_localization(
     *,
     map_dir: str | Path = "",
     reference: Trajectory2D | None = None,
+    global_search: bool = False,
 ) -> tuple[Trajectory2D, dict[str, Any]]:
     """Localize ``log`` on ``map_points``; its trajectory (on the scans' time base, as the
     SLAM's) and the metrics record (with ATE/RPE against ``reference``)."""
@@ -226,7 +275,7 @@ def run_localization(
     from adaptive_slam.slam2d.run import _trajectory_metrics
 
     start = time.perf_counter()
-    used, poses, loc, results = localize_log(log, map_points, config, initial_pose)
+    used, poses, loc, results = localize_log(log, map_points, config, initial_pose, global_search)
     seconds = time.perf_counter() - start
     trajectory = Trajectory2D(scan_times(used), poses)
     metrics: dict[str, Any] = {
