@@ -212,6 +212,11 @@ def test_grid_resolution_is_a_checked_config_key(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "slam.grid.resolution_m" in err[0]
     assert not out.exists()
+    # a grid too fine for its area: one line naming the key after the run, nothing written
+    assert main([*argv, "--mode", "scan2scan", "slam.grid.resolution_m=0.0005"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "slam.grid.resolution_m=0.0005" in err[0] and "cells" in err[0]
+    assert not out.exists()
     assert main([*argv, "--mode", "scan2scan", "slam.grid.resolution_m=0.1"]) == 0
     meta, image = read_map(out)
     assert meta["resolution"] == 0.1
