@@ -44,6 +44,10 @@ FloatArray = NDArray[np.float64]
 MAP_FILE = "map.npy"
 #: Poses of the global search refined by ICP.
 GLOBAL_CANDIDATES = 8
+#: A map whose likelihood grid has at most this many cells (a 0.05 m grid of about 140 m ×
+#: 140 m; two float32 fields, 64 MB) keeps one grid for every correlative search; a larger one
+#: builds the part each search reaches.
+WHOLE_GRID_CELLS = 8_000_000
 
 
 def read_saved_map(folder: str | Path) -> FloatArray:
@@ -93,6 +97,7 @@ class MapLocalizer:
         self._motion = np.zeros(3)
         self._last_odom: FloatArray | None = None
         self._started = False
+        self._whole: LikelihoodGrid | None = None
         for key in (
             "n_skipped_scans",
             "n_correlative",
@@ -157,12 +162,28 @@ class MapLocalizer:
         src = points[np.einsum("ij,ij->i", points, points) <= opts.max_range_m**2]
         if len(src) < 3:
             src = points
-        reach = float(np.sqrt((src**2).sum(axis=1).max())) + opts.window_xy_m
-        near = self.map_points[np.hypot(*(self.map_points - centre[:2]).T) <= reach]
-        grid = LikelihoodGrid(near if len(near) >= 3 else self.map_points, opts, opts.window_xy_m)
+        grid = self._whole_grid(force=False)
+        if grid is None:
+            reach = float(np.sqrt((src**2).sum(axis=1).max())) + opts.window_xy_m
+            near = self.map_points[np.hypot(*(self.map_points - centre[:2]).T) <= reach]
+            grid = LikelihoodGrid(
+                near if len(near) >= 3 else self.map_points, opts, opts.window_xy_m
+            )
         coarse = correlative_match(src, grid, centre, opts)
         pose, ratio, _ = self._refine(points, coarse.transform)
         return pose, ratio, True
+
+    def _whole_grid(self, force: bool) -> LikelihoodGrid | None:
+        """The likelihood grid of the whole map, built once; ``None`` where it would exceed
+        :data:`WHOLE_GRID_CELLS` cells, unless ``force`` (the global search needs it)."""
+        if self._whole is None:
+            opts = self.config.tracking.correlative
+            pad = 2.0 * opts.window_xy_m + (opts.coarse_factor + 2) * opts.resolution_m
+            extent = np.ptp(self.map_points, axis=0) + 2.0 * pad
+            if not force and np.prod(extent / opts.resolution_m + 1) > WHOLE_GRID_CELLS:
+                return None
+            self._whole = LikelihoodGrid(self.map_points, opts, opts.window_xy_m)
+        return self._whole
 
     def _global(self, points: FloatArray) -> tuple[FloatArray, float, bool]:
         """The whole-map search of the first scan (see the module docstring)."""
@@ -171,7 +192,8 @@ class MapLocalizer:
         src = points[np.einsum("ij,ij->i", points, points) <= opts.max_range_m**2]
         if len(src) < 3:
             src = points
-        grid = LikelihoodGrid(self.map_points, opts, opts.window_xy_m)
+        grid = self._whole_grid(force=True)
+        assert grid is not None
         lo, hi = self.map_points.min(axis=0), self.map_points.max(axis=0)
         step = 2.0 * opts.window_xy_m
         xs, ys = (
