@@ -222,6 +222,7 @@ def _localize_on_map(cfg: Any) -> int:
             map_dir=map_dir,
             reference=reference,
             global_search=cfg.localization.global_search,
+            min_inlier_ratio=cfg.localization.min_inlier_ratio,
         )
         _check_processed(metrics, cfg)
         with outputs.writing() as staging:

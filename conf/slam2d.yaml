@@ -21,6 +21,7 @@ localization:           # --localize-on DIR: track the log on DIR/map.npy (no ma
   initial_y_m: 0.0
   initial_theta_rad: 0.0
   global_search: false  # true: the start is unknown (kidnapped robot), searched over the whole map
+  min_inlier_ratio: 0.5  # a scan matching the map worse keeps its odometry prediction
 slam:
   scan_filter:
     min_range_m: 0.1

@@ -143,3 +143,31 @@ def test_kidnapped_start_is_found_by_the_global_search(map_dir: Path) -> None:
     assert metrics["localization_global_search"] is True
     lost, _ = run_localization(log, points, config, unknown)  # the local search alone
     assert np.hypot(*se2.between(truth[start], lost.poses[0])[:2]) > 0.5
+
+
+def test_a_scan_that_sees_mostly_what_the_map_lacks_keeps_its_odometry_prediction(
+    map_dir: Path,
+) -> None:
+    from adaptive_slam.datasets import LaserScan
+    from adaptive_slam.slam2d.localize_map import MapLocalizer
+
+    mapping = simulate_run(make_room(0), seed=0)
+    drive = simulate_run(make_room(0), seed=3)
+    to_map = se2.inverse(mapping.ground_truth.poses[0])
+    first, second = drive.scans[SKIP], drive.scans[SKIP + 1]
+    angles = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    ring = LaserScan(np.full(360, 0.7), angles, second.timestamp, odometry=second.odometry)
+    config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
+    start = se2.compose(to_map, drive.ground_truth.poses[SKIP])
+    poses = {}
+    for floor in (0.5, 0.0):
+        loc = MapLocalizer(read_saved_map(map_dir), config, start, min_inlier_ratio=floor)
+        a = loc.step(first)
+        b = loc.step(ring)  # a 0.7 m ring: nothing of the room
+        assert a is not None and b is not None and b.inlier_ratio < 0.5
+        poses[floor] = (a.pose, b.pose, loc.counters["n_prediction_kept"])
+    pose_a, pose_b, kept = poses[0.5]
+    prediction = se2.compose(pose_a, se2.between(first.odometry, second.odometry))
+    np.testing.assert_allclose(pose_b, prediction, atol=1e-12)
+    assert kept == 1
+    assert poses[0.0][2] == 0 and np.hypot(*(poses[0.0][1] - prediction)[:2]) > 0.01

@@ -256,20 +256,24 @@ class Slam2DConfig:
         return self.tracking.mode == "scan2map"
 
 
-@domains(initial_x_m=FINITE, initial_y_m=FINITE, initial_theta_rad=FINITE)
+@domains(initial_x_m=FINITE, initial_y_m=FINITE, initial_theta_rad=FINITE, min_inlier_ratio=UNIT)
 @dataclass(frozen=True)
 class LocalizationConfig:
     """``slam2d --localize-on``: ``map`` is a ``slam2d`` output folder to localize on
     (``None``: map as usual); the log's first scan starts the search at ``[initial_x_m,
     initial_y_m, initial_theta_rad]`` in that map's frame (the mapping run's first scan is the
     origin). With ``global_search`` the initial pose is unknown (a kidnapped robot): the first
-    scan is searched over the whole map. See :mod:`adaptive_slam.slam2d.localize_map`."""
+    scan is searched over the whole map. A scan whose best match has fewer than
+    ``min_inlier_ratio`` of its points on the map keeps its (odometry) prediction: it sees
+    mostly what the map lacks, and a match would slide onto what the map has. See
+    :mod:`adaptive_slam.slam2d.localize_map`."""
 
     map: str | None = None
     initial_x_m: float = 0.0
     initial_y_m: float = 0.0
     initial_theta_rad: float = 0.0
     global_search: bool = False
+    min_inlier_ratio: float = 0.5
 
     @property
     def initial_pose(self) -> np.ndarray:

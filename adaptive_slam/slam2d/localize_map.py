@@ -7,8 +7,11 @@ variant from the prediction. A match is good when at least ``good_match_ratio`` 
 points lie within ``inlier_distance_m`` of the map; otherwise, and for the first scan (whose
 pose is only the configured initial pose), the correlative search runs over its window around
 the prediction and ICP refines its best pose; of the two results the one ranked higher (inlier
-ratio less the prior weight per metre from the prediction, as in the SLAM) is kept. The map
-frame is the mapping run's: its first scan's sensor pose is the origin.
+ratio less the prior weight per metre from the prediction, as in the SLAM) is kept, unless
+fewer than ``min_inlier_ratio`` of its points lie on the map: such a scan sees mostly what the
+map lacks (a part the mapping run saw only from afar), ICP would slide it onto what the map has
+(back along a corridor), and the prediction is kept instead. The map frame is the mapping
+run's: its first scan's sensor pose is the origin.
 
 With ``global_search`` (a kidnapped robot: the initial pose is unknown), the first scan is
 searched over the whole map instead: the correlative search runs on a likelihood grid of the
@@ -88,6 +91,7 @@ class MapLocalizer:
     config: Slam2DConfig
     initial_pose: FloatArray
     global_search: bool = False
+    min_inlier_ratio: float = 0.0
     counters: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -104,6 +108,7 @@ class MapLocalizer:
             "n_correlative_used",
             "n_poor_matches",
             "n_global_searches",
+            "n_prediction_kept",
         ):
             self.counters.setdefault(key, 0)
 
@@ -130,6 +135,10 @@ class MapLocalizer:
                 self.counters["n_correlative_used"] += 1
                 best = (alt[0], alt[1], True)
         assert best is not None
+        if self._started and best[1] < self.min_inlier_ratio:
+            # the scan sees mostly what the map lacks: a match would slide onto what it has
+            self.counters["n_prediction_kept"] += 1
+            best = (prediction, best[1], False)
         pose, ratio, used_correlative = best
         if self._started:
             self._motion = se2.between(self.pose, pose)
@@ -228,10 +237,11 @@ def localize_log(
     config: Slam2DConfig,
     initial_pose: FloatArray,
     global_search: bool = False,
+    min_inlier_ratio: float = 0.5,
 ) -> tuple[list[LaserScan], FloatArray, MapLocalizer, list[LocalizedScan]]:
     """Localize every scan of ``log`` on ``map_points``: the scans used, their poses (M, 3),
     the localizer (its counters) and the per-scan results."""
-    loc = MapLocalizer(map_points, config, initial_pose, global_search)
+    loc = MapLocalizer(map_points, config, initial_pose, global_search, min_inlier_ratio)
     used: list[LaserScan] = []
     results: list[LocalizedScan] = []
     for scan in log.scans:
@@ -253,6 +263,7 @@ def localization_metrics(results: list[LocalizedScan], loc: MapLocalizer) -> dic
         "localization_correlative_searches": loc.counters["n_correlative"],
         "localization_correlative_used": loc.counters["n_correlative_used"],
         "localization_global_search": bool(loc.global_search),
+        "localization_prediction_kept": loc.counters["n_prediction_kept"],
     }
 
 
@@ -290,6 +301,7 @@ def run_localization(
     map_dir: str | Path = "",
     reference: Trajectory2D | None = None,
     global_search: bool = False,
+    min_inlier_ratio: float = 0.5,
 ) -> tuple[Trajectory2D, dict[str, Any]]:
     """Localize ``log`` on ``map_points``; its trajectory (on the scans' time base, as the
     SLAM's) and the metrics record (with ATE/RPE against ``reference``)."""
@@ -297,7 +309,9 @@ def run_localization(
     from adaptive_slam.slam2d.run import _trajectory_metrics
 
     start = time.perf_counter()
-    used, poses, loc, results = localize_log(log, map_points, config, initial_pose, global_search)
+    used, poses, loc, results = localize_log(
+        log, map_points, config, initial_pose, global_search, min_inlier_ratio
+    )
     seconds = time.perf_counter() - start
     trajectory = Trajectory2D(scan_times(used), poses)
     metrics: dict[str, Any] = {
