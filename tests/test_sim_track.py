@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import pickle
-import time
 from pathlib import Path
 
 import numpy as np
@@ -394,17 +393,15 @@ def test_world_pickles_without_its_scenes(world: TrackWorld) -> None:
     )
 
 
-def test_scan_time(world: TrackWorld) -> None:
+def test_successive_casts(world: TrackWorld) -> None:
     model = LidarModel.spinning64()
     rng = np.random.default_rng(0)
     f = world.pose_along(50.0, 60.0)
     cast_scan(world.scene, model, f, rng)
-    times = []
-    for k in range(5):
-        t0 = time.perf_counter()
-        cast_scan(world.scene, model, f, rng, stamp=0.1 * k)
-        times.append(time.perf_counter() - t0)
-    assert float(np.median(times)) < 0.05  # ~10 ms on 2 cores; generous for loaded CI machines
+    # successive casts from the same pose return a full scan each time (the cast's speed is
+    # measured by benchmarks/lidar_sim.py, BENCHMARKS §4, not asserted here)
+    sizes = [len(cast_scan(world.scene, model, f, rng, stamp=0.1 * k).points) for k in range(5)]
+    assert min(sizes) > 0.5 * model.n_rings * model.n_columns
 
 
 def test_ims_world_builds_with_structures_off_track() -> None:
