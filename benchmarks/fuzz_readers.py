@@ -66,11 +66,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--examples", type=int, default=2000, help="mutations per reader")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--readers", nargs="*", default=None, help="only these readers (names as printed)"
+    )
     args = parser.parse_args()
     total_tried = total_escapes = 0
     start = time.perf_counter()
     print(f"{'reader':14s} {'inputs tried':>12s} {'escapes':>8s}")
-    for reader in READERS:
+    chosen = [r for r in READERS if args.readers is None or r.name in args.readers]
+    for reader in chosen:
         tried, escapes = fuzz(reader, args.examples, args.seed)
         total_tried += tried
         total_escapes += len(escapes)

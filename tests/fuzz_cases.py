@@ -251,6 +251,88 @@ def _point_cloud(path: Path) -> None:
     read_point_cloud_file(path)
 
 
+def _bag_bytes(storage: str) -> bytes:
+    """A tiny ROS 2 bag (three LaserScans of 90 beams and four Odometry messages) written with
+    rosbags' own writer, as the bytes of its one storage file."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    std, geo, nav, sen = (
+        ts.types["std_msgs/msg/Header"],
+        ts.types,
+        ts.types["nav_msgs/msg/Odometry"],
+        ts.types["sensor_msgs/msg/LaserScan"],
+    )
+    stamp = ts.types["builtin_interfaces/msg/Time"]
+
+    def header(t: float, frame: str) -> Any:
+        return std(stamp=stamp(sec=int(t), nanosec=int(round((t % 1) * 1e9))), frame_id=frame)
+
+    def odom(t: float, x: float) -> Any:
+        pose = geo["geometry_msgs/msg/Pose"](
+            position=geo["geometry_msgs/msg/Point"](x=x, y=0.0, z=0.0),
+            orientation=geo["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        )
+        twist = geo["geometry_msgs/msg/Twist"](
+            linear=geo["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+            angular=geo["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+        )
+        return nav(
+            header=header(t, "odom"),
+            child_frame_id="base_link",
+            pose=geo["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+            twist=geo["geometry_msgs/msg/TwistWithCovariance"](
+                twist=twist, covariance=np.zeros(36)
+            ),
+        )
+
+    rng = np.random.default_rng(0)
+
+    def scan(t: float) -> Any:
+        return sen(
+            header=header(t, "laser"),
+            angle_min=-np.pi / 2,
+            angle_max=np.pi / 2,
+            angle_increment=np.pi / 89,
+            time_increment=0.0,
+            scan_time=0.1,
+            range_min=0.1,
+            range_max=12.0,
+            ranges=rng.uniform(0.5, 11.0, 90).astype(np.float32),
+            intensities=np.zeros(90, np.float32),
+        )
+
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "bag"
+        with Writer(folder, version=9, storage_plugin=plugin) as writer:
+            oc = writer.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=ts)
+            sc = writer.add_connection("/scan", "sensor_msgs/msg/LaserScan", typestore=ts)
+            for k in range(4):
+                t = 1.0 + 0.1 * k
+                writer.write(oc, int(t * 1e9), ts.serialize_cdr(odom(t, 0.1 * k), oc.msgtype))
+                if k < 3:
+                    t_s = t + 0.05
+                    writer.write(sc, int(t_s * 1e9), ts.serialize_cdr(scan(t_s), sc.msgtype))
+        files = [p for p in folder.iterdir() if p.suffix in (".mcap", ".db3")]
+        return files[0].read_bytes()
+
+
+def mcap_seeds() -> list[bytes]:
+    return [_bag_bytes("mcap")]
+
+
+def db3_seeds() -> list[bytes]:
+    return [_bag_bytes("sqlite3")]
+
+
+def _bag(path: Path) -> None:
+    from adaptive_slam.datasets.rosbag import read_ros2_bag
+
+    read_ros2_bag(path)
+
+
 READERS: tuple[Reader, ...] = (
     Reader("carmen", ".log", carmen_seeds, _carmen),
     Reader("rplidar_csv", ".csv", rplidar_seeds, _rplidar),
@@ -264,6 +346,8 @@ READERS: tuple[Reader, ...] = (
     Reader("kitti_calib", ".txt", calib_seeds, _calib),
     Reader("pcd", ".pcd", pcd_seeds, _point_cloud),
     Reader("ply", ".ply", ply_seeds, _point_cloud),
+    Reader("ros2_bag_mcap", ".mcap", mcap_seeds, _bag),
+    Reader("ros2_bag_db3", ".db3", db3_seeds, _bag),
 )
 
 # --- mutations ------------------------------------------------------------------------------------
