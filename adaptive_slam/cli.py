@@ -122,6 +122,19 @@ def load_reference(spec: str, scan_log: Any) -> Any:
     return ref
 
 
+def _log_and_reference(cfg: Any) -> tuple[Any, Any]:
+    """The scan log of a slam2d command config and its reference (``None`` without one)."""
+    scan_log = load_log(
+        cfg.log,
+        lenient=cfg.lenient,
+        seed=cfg.seed,
+        scan_topic=cfg.scan_topic,
+        odom_topic=cfg.odom_topic,
+    )
+    reference = load_reference(cfg.reference, scan_log) if cfg.reference else None
+    return scan_log, reference
+
+
 def cmd_slam2d(args: argparse.Namespace) -> int:
     """Run the 2D SLAM and write its outputs as one set (see :class:`OutputSet`)."""
     from adaptive_slam.atomic import OutputSet
@@ -135,14 +148,7 @@ def cmd_slam2d(args: argparse.Namespace) -> int:
     if cfg.localization.map is not None:
         return _localize_on_map(cfg)
     with OutputSet(cfg.out) as outputs:  # the output location is proven before any work
-        scan_log = load_log(
-            cfg.log,
-            lenient=cfg.lenient,
-            seed=cfg.seed,
-            scan_topic=cfg.scan_topic,
-            odom_topic=cfg.odom_topic,
-        )
-        reference = load_reference(cfg.reference, scan_log) if cfg.reference else None
+        scan_log, reference = _log_and_reference(cfg)
         relations = read_relations(cfg.relations) if cfg.relations else None
         viewer = None
         if cfg.view or cfg.snapshot_every > 0:
@@ -206,14 +212,7 @@ def _localize_on_map(cfg: Any) -> int:
         raise ConfigError("--localize-on: --view, --snapshot-every and --relations are for mapping")
     map_points = read_saved_map(map_dir)  # before any work, like the output location
     with OutputSet(cfg.out) as outputs:
-        scan_log = load_log(
-            cfg.log,
-            lenient=cfg.lenient,
-            seed=cfg.seed,
-            scan_topic=cfg.scan_topic,
-            odom_topic=cfg.odom_topic,
-        )
-        reference = load_reference(cfg.reference, scan_log) if cfg.reference else None
+        scan_log, reference = _log_and_reference(cfg)
         trajectory, metrics = run_localization(
             scan_log,
             map_points,
