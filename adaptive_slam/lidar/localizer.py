@@ -552,41 +552,29 @@ class ImuStream:
         self, pose: FloatArray, velocity: FloatArray, t0: float, t1: float
     ) -> tuple[FloatArray, FloatArray]:
         """The pose (4×4) and world velocity (3,) at ``t1`` from those at ``t0``: each sample in
-        (t0, t1] holds over the interval that ends at it (zero-order hold), rotation by the gyro
-        (Rodrigues), position and velocity by the gravity-compensated specific force."""
+        (t0, t1] holds over the interval that ends at it (zero-order hold), rotation by the gyro,
+        position and velocity by the gravity-compensated specific force."""
         R = pose[:3, :3].copy()
         p = pose[:3, 3].copy()
         v = np.asarray(velocity, dtype=np.float64).copy()
         lo = int(np.searchsorted(self.times, t0, side="right"))
         hi = int(np.searchsorted(self.times, t1, side="right"))
-        t_prev = t0
         # the sample at or after t1 covers the last piece when t1 falls between samples
-        last = min(hi, len(self.times) - 1)
-        for k in range(lo, last + 1):
-            t_k = min(float(self.times[k]), t1)
-            dt = t_k - t_prev
-            if dt <= 0:
-                continue
+        idx = np.arange(lo, min(hi, len(self.times) - 1) + 1)
+        ends = np.minimum(self.times[idx], t1)
+        dts = np.diff(np.concatenate([[t0], ends]))
+        keep = dts > 0
+        idx, dts = idx[keep], dts[keep]
+        turns = Rotation.from_rotvec(self.gyro[idx] * dts[:, None]).as_matrix()
+        for k, dt, turn in zip(idx, dts, turns, strict=True):
             a = R @ self.acc[k] + self.g
             p += v * dt + 0.5 * a * dt * dt
             v += a * dt
-            R = R @ _so3_exp(self.gyro[k] * dt)
-            t_prev = t_k
-            if t_k >= t1:
-                break
+            R = R @ turn
         out = np.eye(4)
         out[:3, :3] = R
         out[:3, 3] = p
         return out, v
-
-
-def _so3_exp(w: FloatArray) -> FloatArray:
-    """Rodrigues' formula: the rotation matrix of the rotation vector ``w`` (rad)."""
-    theta = float(np.linalg.norm(w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if theta < 1e-9:
-        return np.eye(3) + K
-    return np.eye(3) + (np.sin(theta) / theta) * K + ((1 - np.cos(theta)) / theta**2) * (K @ K)
 
 
 def _plane_diagnostics(
