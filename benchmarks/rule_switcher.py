@@ -25,17 +25,13 @@ import numpy as np
 
 
 def compose_localize(overrides: list[str]) -> Any:
-    from hydra import compose, initialize_config_module
-    from omegaconf import OmegaConf
-
+    """The checked config of ``adaptive-slam localize OVERRIDES`` (the command's own
+    composition and schema)."""
+    from adaptive_slam.cli import _compose
     from adaptive_slam.config_build import build_dataclass
     from adaptive_slam.lidar.localize_config import LocalizeCommandConfig
 
-    with initialize_config_module("adaptive_slam.conf", version_base="1.3"):
-        cfg = compose("localize", overrides=overrides)
-    values = OmegaConf.to_container(cfg, resolve=True)
-    assert isinstance(values, dict)
-    return build_dataclass(LocalizeCommandConfig, {str(k): v for k, v in values.items()})
+    return build_dataclass(LocalizeCommandConfig, _compose("localize", overrides))
 
 
 def run_rule(
