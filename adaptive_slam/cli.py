@@ -254,9 +254,9 @@ def _check_processed(metrics: dict[str, Any], cfg: Any) -> None:
 
 def cmd_icp_ab(args: argparse.Namespace) -> int:
     """The paper's A/B experiment: print the per-variant table and write ab_results.json."""
+    from adaptive_slam.apps.icp_ab_experiment import ab_experiment, format_ab_table
     from adaptive_slam.atomic import prepare_output_dir, write_json
     from adaptive_slam.errors import ConfigError
-    from adaptive_slam.icp2d.experiment import ab_experiment, format_ab_table
 
     if args.repeats < 1:
         raise ConfigError(f"--repeats: {args.repeats} is out of range; it must be >= 1")
@@ -289,17 +289,18 @@ def _localize_overrides(args: argparse.Namespace) -> list[str]:
 def cmd_localize(args: argparse.Namespace) -> int:
     """Simulate and localize laps; write the per-scan CSV, trajectories, metrics and plots as
     one set (see :class:`OutputSet`)."""
-    from adaptive_slam.atomic import OutputSet
-    from adaptive_slam.config_build import build_dataclass
-    from adaptive_slam.lidar.localize_config import LocalizeCommandConfig
-    from adaptive_slam.lidar.race import RaceScenario, run_laps
-    from adaptive_slam.lidar.report import (
+    from adaptive_slam.apps.race_laps import run_laps
+    from adaptive_slam.apps.race_report import (
         lap_metrics,
         write_metrics,
         write_plots,
         write_rows_csv,
         write_trajectories,
     )
+    from adaptive_slam.atomic import OutputSet
+    from adaptive_slam.config_build import build_dataclass
+    from adaptive_slam.lidar.localize_config import LocalizeCommandConfig
+    from adaptive_slam.lidar.race_scenario import RaceScenario
 
     cfg = build_dataclass(LocalizeCommandConfig, _compose("localize", _localize_overrides(args)))
     with OutputSet(cfg.out) as outputs:  # the output location is proven before any work

@@ -19,8 +19,9 @@ import time
 
 import numpy as np
 
+from adaptive_slam.apps.race_laps import run_laps
 from adaptive_slam.envs.race import load_frontend
-from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, run_laps
+from adaptive_slam.lidar.race_scenario import RaceScenario, ScenarioConfig
 from adaptive_slam.lidar.registration import ENGINES
 
 

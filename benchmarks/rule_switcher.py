@@ -45,8 +45,9 @@ def run_rule(
     force: bool,
     rate_limited: bool = False,
 ) -> dict[str, Any]:
-    from adaptive_slam.lidar.race import RaceScenario, run_laps
-    from adaptive_slam.lidar.report import lap_metrics, write_rows_csv
+    from adaptive_slam.apps.race_laps import run_laps
+    from adaptive_slam.apps.race_report import lap_metrics, write_rows_csv
+    from adaptive_slam.lidar.race_scenario import RaceScenario
     from adaptive_slam.lidar.switcher import RuleSwitcher
     from adaptive_slam.sim.imu import simulate_imu
 

@@ -14,7 +14,7 @@ progress: true
 max_scans: null             # stop after this many scans (>= 1; a quick check of a track)
 stop_lap_on_failure: true   # a failed lap is not localized further (re-initialised next lap)
 map_cache: null             # prior-map cache folder (default $ADAPTIVE_SLAM_CACHE or ~/.cache/adaptive-slam/maps)
-# the scenario tree mirrors adaptive_slam.lidar.race.ScenarioConfig (a test checks it)
+# the scenario tree mirrors adaptive_slam.lidar.race_scenario.ScenarioConfig (a test checks it)
 scenario:
   track: IMS
   line: raceline

@@ -384,7 +384,7 @@ def test_every_config_composes_and_builds(name: str) -> None:
     from omegaconf import OmegaConf
 
     from adaptive_slam.lidar.localizer import FrontEndConfig
-    from adaptive_slam.lidar.race import ScenarioConfig
+    from adaptive_slam.lidar.race_scenario import ScenarioConfig
 
     with initialize_config_module("adaptive_slam.conf", version_base="1.3"):
         cfg = compose(name)

@@ -78,7 +78,7 @@ def no_work(monkeypatch: pytest.MonkeyPatch) -> None:
         raise AssertionError("the command started its work before refusing its input")
 
     monkeypatch.setattr("adaptive_slam.slam2d.run.run_slam2d", refuse)
-    monkeypatch.setattr("adaptive_slam.lidar.race.RaceScenario", refuse)
+    monkeypatch.setattr("adaptive_slam.lidar.race_scenario.RaceScenario", refuse)
 
 
 def leftovers(folder: Path) -> list[str]:
@@ -165,7 +165,7 @@ def test_point1_icp_ab_out_checked_before_the_experiment(
     def refuse(*_: Any, **__: Any) -> None:
         raise AssertionError("the experiment ran before the output was checked")
 
-    monkeypatch.setattr("adaptive_slam.icp2d.experiment.ab_experiment", refuse)
+    monkeypatch.setattr("adaptive_slam.apps.icp_ab_experiment.ab_experiment", refuse)
     assert main(["icp-ab", "--repeats", "1", "--out", str(blocker)]) == 2
     one_error_line(capsys, str(blocker))
 
@@ -425,7 +425,7 @@ def test_point8_truncated_prior_map_cache_is_rebuilt(
 ) -> None:
     from adaptive_slam.config_build import build_dataclass
     from adaptive_slam.lidar.prior_map import PriorMap
-    from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig
+    from adaptive_slam.lidar.race_scenario import RaceScenario, ScenarioConfig
 
     values = {
         "track": str(stadium_csv(tmp_path / "stadium.csv")),
@@ -440,7 +440,7 @@ def test_point8_truncated_prior_map_cache_is_rebuilt(
     cache.write_bytes(blob[: len(blob) // 3])
     with pytest.raises(InputFormatError, match=str(cache)):
         PriorMap.load(cache)
-    with caplog.at_level(logging.WARNING, logger="adaptive_slam.lidar.race"):
+    with caplog.at_level(logging.WARNING, logger="adaptive_slam.lidar.race_scenario"):
         again = RaceScenario(cfg, map_cache=tmp_path / "maps").prior_map()
     assert any("rebuilding the prior map" in r.getMessage() for r in caplog.records)
     assert np.array_equal(again.points, first.points)

@@ -8,10 +8,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from adaptive_slam.apps.race_laps import run_laps
 from adaptive_slam.errors import ConfigError
 from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig, ImuStream
-from adaptive_slam.lidar.race import RaceScenario, run_laps
+from adaptive_slam.lidar.race_scenario import RaceScenario
 from adaptive_slam.sim.imu import ImuNoise, simulate_imu
 from tests.test_localizer import scenario  # noqa: F401  (the walled stadium fixture)
 

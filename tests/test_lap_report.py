@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from adaptive_slam.lidar.lap_report import write_lap_reports
+from adaptive_slam.apps.race_lap_figures import write_lap_reports
 from adaptive_slam.lidar.localizer import translation_information
 
 

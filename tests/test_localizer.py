@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 import yaml
 
+from adaptive_slam.apps.race_laps import run_laps
 from adaptive_slam.datasets.kitti import KittiFolder, write_kitti_folder
 from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig
-from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, run_laps
+from adaptive_slam.lidar.race_scenario import RaceScenario, ScenarioConfig
 from adaptive_slam.paths import data_path
 from adaptive_slam.pipeline import missing_stats_keys
 from adaptive_slam.sim.track import WorldConfig
@@ -62,7 +63,7 @@ def scenario(tmp_path_factory: pytest.TempPathFactory) -> RaceScenario:
 
 
 def first_scans(scenario: RaceScenario, n: int) -> tuple[list[PointCloudScan], np.ndarray]:
-    from adaptive_slam.lidar.race import scans_of_drive
+    from adaptive_slam.lidar.race_scenario import scans_of_drive
 
     drive = scenario.drive(1, 0)
     scans, poses = [], []

@@ -28,7 +28,12 @@ from adaptive_slam.lidar.localizer import (
     FrontEndConfig,
     ImuStream,
 )
-from adaptive_slam.lidar.race import RaceScenario, ScenarioConfig, scan_motion, scans_of_drive
+from adaptive_slam.lidar.race_scenario import (
+    RaceScenario,
+    ScenarioConfig,
+    scan_motion,
+    scans_of_drive,
+)
 from adaptive_slam.lidar.registration import ENGINES
 from adaptive_slam.sim.vehicle import Drive
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from adaptive_slam.config_build import NON_NEGATIVE, at_least, domains
 from adaptive_slam.errors import ConfigError
 from adaptive_slam.lidar.localizer import PARAM_SPACE, FrontEndConfig
-from adaptive_slam.lidar.race import ScenarioConfig, lidar_model
+from adaptive_slam.lidar.race_scenario import ScenarioConfig, lidar_model
 
 
 @domains(laps=at_least(1), seed=NON_NEGATIVE, max_scans=at_least(1))

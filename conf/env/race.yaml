@@ -17,7 +17,7 @@ env:
   context: ${controller.context}
   seed: ${seed}
   laps: 1                      # informational: an episode is one lap, trainer.total_steps the run
-  scenario: null               # overrides of lidar.race.ScenarioConfig, e.g. {world: {seed: 3}}
+  scenario: null               # overrides of lidar.race_scenario.ScenarioConfig, e.g. {world: {seed: 3}}
   max_steps: null              # truncate episodes after this many scans
   map_cache: null              # prior-map cache folder (null: $ADAPTIVE_SLAM_CACHE or ~/.cache)
   pose_obs: increment          # increment | velocity | none

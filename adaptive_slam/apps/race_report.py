@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from adaptive_slam.apps.race_laps import LapRecord
 from adaptive_slam.atomic import atomic_path, write_json
 from adaptive_slam.geometry.trajectory3d import Trajectory3D
-from adaptive_slam.lidar.race import LapRecord
 
 FloatArray = NDArray[np.float64]
 
@@ -121,7 +121,7 @@ def write_plots(out: Path, rows: list[dict[str, Any]], track_xy: FloatArray) -> 
     ax.legend(fontsize=8)
     fig.tight_layout()
     written.append(_save(fig, out / "icp_time.png"))
-    from adaptive_slam.lidar.lap_report import write_lap_reports
+    from adaptive_slam.apps.race_lap_figures import write_lap_reports
 
     written.extend(write_lap_reports(out, rows))
     return written

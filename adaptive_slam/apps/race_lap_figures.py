@@ -8,7 +8,7 @@ information (the Schur complement ``1 / (H⁻¹)_ii``), of the paper's pairs and
 planar-neighbourhood point as point-to-plane, on a log scale; and the front-end
 parameters, normalised to their safe ranges, when a controller moved them. The columns come
 from the rows of ``scans.csv`` (``section``, ``error_along_m`` … are written by
-:func:`adaptive_slam.lidar.race.run_laps`); a row set without them still draws what it has.
+:func:`adaptive_slam.apps.race_laps.run_laps`); a row set without them still draws what it has.
 """
 
 from __future__ import annotations
