@@ -18,7 +18,9 @@ import time
 import numpy as np
 
 from adaptive_slam.sim.lidar3d import LidarModel, cast_scan
-from adaptive_slam.sim.track import TrackWorld, WorldConfig, resolve_track
+from adaptive_slam.sim.track import resolve_track
+from adaptive_slam.sim.track_world import TrackWorld
+from adaptive_slam.sim.world_config import WorldConfig
 
 
 def main() -> None:

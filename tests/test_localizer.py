@@ -19,8 +19,8 @@ from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig
 from adaptive_slam.lidar.race_scenario import RaceScenario, ScenarioConfig
 from adaptive_slam.paths import data_path
 from adaptive_slam.pipeline import missing_stats_keys
-from adaptive_slam.sim.track import WorldConfig
 from adaptive_slam.sim.vehicle import DriveConfig
+from adaptive_slam.sim.world_config import WorldConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 

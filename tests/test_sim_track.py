@@ -14,16 +14,14 @@ from adaptive_slam.errors import ConfigError, InputFormatError
 from adaptive_slam.geometry import se3
 from adaptive_slam.sim.lidar3d import LidarModel, cast_scan
 from adaptive_slam.sim.track import (
-    LABELS,
-    StructureDensity,
     Track,
-    TrackWorld,
-    WorldConfig,
     available_tracks,
     read_raceline,
     read_track,
     resolve_track,
 )
+from adaptive_slam.sim.track_world import TrackWorld
+from adaptive_slam.sim.world_config import LABELS, StructureDensity, WorldConfig
 
 HALF_WIDTH = 6.0
 

@@ -24,8 +24,10 @@ from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.localizer import ImuStream
 from adaptive_slam.lidar.prior_map import PriorMap, accumulate, cache_dir, cache_key
 from adaptive_slam.sim.lidar3d import LidarModel, cast_scan
-from adaptive_slam.sim.track import Track, TrackWorld, WorldConfig, resolve_track
+from adaptive_slam.sim.track import Track, resolve_track
+from adaptive_slam.sim.track_world import TrackWorld
 from adaptive_slam.sim.vehicle import Drive, DriveConfig, simulate_drive
+from adaptive_slam.sim.world_config import WorldConfig
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]

@@ -66,16 +66,18 @@ __all__ += [
 # the race-track world (TUMFTM layouts, seeded scenery) and the simulated 3D LiDAR
 from adaptive_slam.sim.lidar3d import LidarModel, cast_scan  # noqa: E402
 from adaptive_slam.sim.track import (  # noqa: E402
-    LABELS,
-    SECTION_KINDS,
-    StructureDensity,
     Track,
-    TrackWorld,
-    WorldConfig,
     available_tracks,
     read_raceline,
     read_track,
     resolve_track,
+)
+from adaptive_slam.sim.track_world import TrackWorld  # noqa: E402
+from adaptive_slam.sim.world_config import (  # noqa: E402
+    LABELS,
+    SECTION_KINDS,
+    StructureDensity,
+    WorldConfig,
 )
 
 __all__ += [
