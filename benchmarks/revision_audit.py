@@ -52,7 +52,7 @@ def audit(path: str, voxel: float, margin: float) -> dict[str, int]:
     counts = {"checks": 0, "revisions": 0, "right": 0, "wrong": 0, "missed": 0}
     for scan in log.scans:
         # the runner-up the previous scan kept (private: the audit needs what the run hides)
-        rival, chosen = slam._rival, slam._last_pose.copy()
+        rival, chosen = slam.tracker.rival, slam.tracker.last_pose.copy()
         result = slam.step(scan)
         if result.skipped or scan.logged_pose is None:
             continue

@@ -9,8 +9,8 @@ from scipy.spatial import cKDTree
 from adaptive_slam.geometry import se2
 from adaptive_slam.icp2d import IcpOptions, register
 from adaptive_slam.icp2d.target import KDTree2D, TargetCloud, single_thread
-from adaptive_slam.slam2d.pipeline import _translation_shape
 from adaptive_slam.slam2d.pose_graph import PoseGraph2D, PoseGraphConfig
+from adaptive_slam.slam2d.tracking import translation_shape
 
 
 def corridor(length: float = 20.0, width: float = 2.0, step: float = 0.05) -> np.ndarray:
@@ -49,7 +49,7 @@ def test_translation_shape_points_along_the_corridor() -> None:
         variant="gn_p2pl",
         options=IcpOptions(max_correspondence_distance_m=0.5, degeneracy_ratio=0.05),
     )
-    shape = _translation_shape(result, 1e-6)
+    shape = translation_shape(result, 1e-6)
     assert shape is not None
     evals, evecs = np.linalg.eigh(shape)
     assert evals[1] == 1.0 or abs(evals[1] - 1.0) < 1e-9

@@ -423,10 +423,10 @@ def test_large_motion_correlative_fallback_needed_every_eighth_scan(hallway: Sim
 def _fake_match(pose: list[float], ratio: float, transform: list[float] | None = None) -> object:
     from types import SimpleNamespace
 
-    from adaptive_slam.slam2d.pipeline import _Match
+    from adaptive_slam.slam2d.tracking import Match
 
     icp = SimpleNamespace(success=True, transform=np.array(transform or pose, dtype=float))
-    return _Match(np.array(pose, dtype=float), icp, ratio, False)  # type: ignore[arg-type]
+    return Match(np.array(pose, dtype=float), icp, ratio, False)  # type: ignore[arg-type]
 
 
 def test_candidates_rank_by_inlier_ratio_less_the_distance_from_the_prediction() -> None:
@@ -434,10 +434,10 @@ def test_candidates_rank_by_inlier_ratio_less_the_distance_from_the_prediction()
     near = _fake_match([1.1, 0.0, 0.0], 0.85)  # 0.1 m from the prediction
     far = _fake_match([-0.8, 0.0, 0.1], 0.87)  # 1.8 m and 0.1 rad away, two points more
     ranked = Slam2D(Slam2DConfig())
-    assert ranked._rank(near, prediction) == pytest.approx(0.85 - 0.05 * 0.1)  # type: ignore[arg-type]
-    assert ranked._rank(near, prediction) > ranked._rank(far, prediction)  # type: ignore[arg-type]
+    assert ranked.tracker.rank(near, prediction) == pytest.approx(0.85 - 0.05 * 0.1)  # type: ignore[arg-type]
+    assert ranked.tracker.rank(near, prediction) > ranked.tracker.rank(far, prediction)  # type: ignore[arg-type]
     plain = Slam2D(with_tracking(Slam2DConfig(), prior_weight_per_m=None))
-    assert plain._rank(far, prediction) > plain._rank(near, prediction)  # type: ignore[arg-type]
+    assert plain.tracker.rank(far, prediction) > plain.tracker.rank(near, prediction)  # type: ignore[arg-type]
 
 
 def test_an_odometry_prediction_ranks_with_the_odometry_prior_weight() -> None:
@@ -446,13 +446,13 @@ def test_an_odometry_prediction_ranks_with_the_odometry_prior_weight() -> None:
     beams = np.linspace(-np.pi / 2, np.pi / 2, 10)
     with_odom = LaserScan(np.ones(10), beams, odometry=np.array([0.0, 0.0, 0.0]))
     without = LaserScan(np.ones(10), beams)
-    slam._predict(with_odom)  # the first odometry reading only starts the odometry
-    prediction = slam._predict(replace(with_odom, odometry=np.array([1.0, 0.0, 0.0])))
+    slam.tracker.predict(with_odom)  # the first odometry reading only starts the odometry
+    prediction = slam.tracker.predict(replace(with_odom, odometry=np.array([1.0, 0.0, 0.0])))
     np.testing.assert_allclose(prediction, [1.0, 0.0, 0.0])
-    assert slam._rank(near, prediction) == pytest.approx(0.85 - 0.3 * 0.1)  # type: ignore[arg-type]
+    assert slam.tracker.rank(near, prediction) == pytest.approx(0.85 - 0.3 * 0.1)  # type: ignore[arg-type]
     # a scan without odometry is predicted by constant velocity: the LiDAR-only weight
-    slam._predict(without)
-    assert slam._rank(near, prediction) == pytest.approx(0.85 - 0.05 * 0.1)  # type: ignore[arg-type]
+    slam.tracker.predict(without)
+    assert slam.tracker.rank(near, prediction) == pytest.approx(0.85 - 0.05 * 0.1)  # type: ignore[arg-type]
 
 
 def test_a_good_match_that_slid_far_from_its_guess_is_ranked_against_the_others(
@@ -470,13 +470,13 @@ def test_a_good_match_that_slid_far_from_its_guess_is_ranked_against_the_others(
 
     def run(config: Slam2DConfig) -> tuple[object, Slam2D]:
         slam = Slam2D(config)
-        slam._last_pose = np.zeros(3)
+        slam.tracker.last_pose = np.zeros(3)
         calls = iter(range(10))
-        monkeypatch.setattr(slam, "_target_and_frame", lambda: (None, np.zeros(3)))
-        monkeypatch.setattr(slam, "_hypotheses", lambda prediction, frame: guesses)
-        monkeypatch.setattr(slam, "_refine", lambda *a, **k: results[next(calls)])
-        monkeypatch.setattr(slam, "_correlative", lambda *a, **k: [corr])
-        return slam._match(np.zeros((5, 2)), np.array([1.0, 0.0, 0.0])), slam
+        monkeypatch.setattr(slam.tracker, "target_and_frame", lambda: (None, np.zeros(3)))
+        monkeypatch.setattr(slam.tracker, "hypotheses", lambda prediction, frame: guesses)
+        monkeypatch.setattr(slam.tracker, "refine", lambda *a, **k: results[next(calls)])
+        monkeypatch.setattr(slam.tracker, "correlative", lambda *a, **k: [corr])
+        return slam.tracker.match(np.zeros((5, 2)), np.array([1.0, 0.0, 0.0])), slam
 
     chosen, slam = run(Slam2DConfig())
     assert chosen is results[1] and slam.counters["n_slides"] == 1
@@ -504,11 +504,11 @@ def test_correlative_peaks_refine_each_distinct_fit_of_a_repeating_corridor() ->
     scan = corridor[np.abs(corridor[:, 0]) < 4.0]
     target = TargetCloud(corridor, 5)
     slam = Slam2D(with_tracking(Slam2DConfig(), correlative_peaks=3))
-    peaks = slam._correlative(scan, np.zeros(3), target, np.zeros(3))
+    peaks = slam.tracker.correlative(scan, np.zeros(3), target, np.zeros(3))
     assert sorted(round(float(m.pose[0]), 2) for m in peaks) == [-1.0, 0.0, 1.0]
     assert all(m.fallback and m.inlier_ratio > 0.99 and m.icp.success for m in peaks)
     np.testing.assert_allclose([m.pose[1:] for m in peaks], 0.0, atol=1e-3)
-    assert len(Slam2D()._correlative(scan, np.zeros(3), target, np.zeros(3))) == 1
+    assert len(Slam2D().tracker.correlative(scan, np.zeros(3), target, np.zeros(3))) == 1
     # nonsense values are refused with the key's name
     for bad in ({"correlative_peaks": 0}, {"correlative_peak_ratio": 1.5}):
         with pytest.raises(ConfigError, match=next(iter(bad))):
@@ -523,7 +523,7 @@ def _committed_off_by(
     """Track ``n`` room scans with ``revise_previous``, commit the last one ``offset`` (in its
     frame) off its tracked pose, and give it the tracked pose as runner-up with ``rival_rank``
     (relative to the committed pose's rank); returns the SLAM and the tracked pose."""
-    from adaptive_slam.slam2d.pipeline import _Rival
+    from adaptive_slam.slam2d.tracking import Rival
 
     slam = Slam2D(with_tracking(without_loops(Slam2DConfig()), revise_previous=True))
     for scan in scans[: n - 1]:
@@ -533,11 +533,13 @@ def _committed_off_by(
     before = slam.graph.poses[-1].copy()
     wrong = se2.compose(good, offset)
     tracked.pose = wrong
-    slam._last_pose = wrong
-    slam._motion = se2.between(before, wrong)
-    slam._rival_candidate = _Rival(good, se2.between(before, good), 0.9 + rival_rank, 0.9, None)
+    slam.tracker.last_pose = wrong
+    slam.tracker.motion = se2.between(before, wrong)
+    slam.tracker.rival_candidate = Rival(
+        good, se2.between(before, good), 0.9 + rival_rank, 0.9, None
+    )
     slam.commit(tracked, keyframe=True)
-    assert slam._rival is not None and slam._rival.keyframe == len(slam.keyframes) - 1
+    assert slam.tracker.rival is not None and slam.tracker.rival.keyframe == len(slam.keyframes) - 1
     return slam, good
 
 

@@ -74,22 +74,22 @@ def test_free_space_weight_lowers_the_rank_of_a_pose_through_the_walls() -> None
     for scan in scans[:-1]:
         slam.step(scan)
     tracked = slam.track(scans[-1])  # aligned against the local map, not yet committed
-    chosen = next(c for c in slam._candidates if np.allclose(c.pose, tracked.pose))
+    chosen = next(c for c in slam.tracker.candidates if np.allclose(c.pose, tracked.pose))
     assert chosen.conflict_ratio < 0.02
     # the same scan put 1.5 m off (one ICP step moves it at most 0.2 m): its points fall inside
     # the room the keyframes saw through, and the rank drops by the weight times that share
     off = se2.compose(tracked.pose, np.array([1.5, 0.0, 0.0]))
-    target, frame = slam._target_and_frame()
+    target, frame = slam.tracker.target_and_frame()
     icp = replace(slam.config.tracking.icp, max_iterations=1)
-    moved = slam._refine(tracked.points, target, se2.between(frame, off), frame, False, icp)
+    moved = slam.tracker.refine(tracked.points, target, se2.between(frame, off), frame, False, icp)
     assert moved.conflict_ratio > 0.1
     d = se2.between(tracked.pose, moved.pose)
     prior = 0.05 * (np.hypot(d[0], d[1]) + abs(d[2]))  # prior_weight_per_m, prior_m_per_rad = 1
-    drop = slam._rank(moved, tracked.pose) - (moved.inlier_ratio - prior)
+    drop = slam.tracker.rank(moved, tracked.pose) - (moved.inlier_ratio - prior)
     np.testing.assert_allclose(drop, -2.0 * moved.conflict_ratio, atol=1e-6)
     slam.commit(tracked)
     # with the weight at 0 (the default) nothing is computed and the rank is the inlier ratio's
     plain = Slam2D()
     for scan in scans:
         plain.step(scan)
-    assert all(c.conflict_ratio == 0.0 for c in plain._candidates)
+    assert all(c.conflict_ratio == 0.0 for c in plain.tracker.candidates)
