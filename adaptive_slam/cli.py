@@ -302,8 +302,10 @@ def cmd_localize(args: argparse.Namespace) -> int:
     from adaptive_slam.lidar.localize_config import LocalizeCommandConfig
     from adaptive_slam.lidar.race_scenario import RaceScenario
 
+    record = _check_view_flags(args)
     cfg = build_dataclass(LocalizeCommandConfig, _compose("localize", _localize_overrides(args)))
-    with OutputSet(cfg.out) as outputs:  # the output location is proven before any work
+    # the output location is proven before any work
+    with OutputSet(cfg.out) as outputs, _race_view(args.view, record) as view:
         cache = Path(cfg.map_cache) if cfg.map_cache else None
         scenario = RaceScenario(cfg.scenario, map_cache=cache)
         rows, records, drive, est = run_laps(
@@ -314,6 +316,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
             stop_lap_on_failure=cfg.stop_lap_on_failure,
             max_scans=cfg.max_scans,
             progress=cfg.progress and sys.stderr.isatty(),
+            on_scan=view,
         )
         if not rows:
             raise AdaptiveSlamError(f"localize {scenario.track.name}: no scan was localized")
@@ -330,6 +333,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
             write_plots(staging, rows, scenario.track.centre)
             write_metrics(staging, metrics)
         outputs.commit()
+        recorded = view.commit() if view is not None else None
     keys = (
         "track",
         "laps",
@@ -344,7 +348,31 @@ def cmd_localize(args: argparse.Namespace) -> int:
     print(json.dumps({k: metrics[k] for k in keys}, indent=2))
     out = outputs.out
     print(f"wrote {out}/{{scans.csv,trajectory.tum,trajectory.kitti,metrics.json,*.png}}")
+    if recorded is not None:
+        print(f"wrote {recorded} (open it with: rerun {recorded})")
     return 0
+
+
+def _check_view_flags(args: argparse.Namespace) -> Path | None:
+    """``localize --view`` / ``--record``, checked before any work: the path to record to."""
+    if not (args.view or args.record):
+        return None
+    from adaptive_slam.apps.race_view import check_record_path, check_view
+
+    if args.view:
+        check_view()
+    return check_record_path(args.record) if args.record else None
+
+
+def _race_view(view: bool, record: Path | None) -> Any:
+    """The rerun view of a ``localize`` run as a context (a null context without one)."""
+    import contextlib
+
+    if not (view or record):
+        return contextlib.nullcontext()
+    from adaptive_slam.apps.race_view import RaceView  # imports rerun: only when asked for
+
+    return RaceView(view=view, record=record)
 
 
 def cmd_train(argv: list[str]) -> int:
@@ -691,6 +719,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-progress",
         action="store_true",
         help="no progress bar (default: one while stderr is a terminal)",
+    )
+    loc.add_argument(
+        "--view",
+        action="store_true",
+        help="a live 3D view in the rerun viewer (spawned, or the one listening): the scan by "
+        "feature class, the submap, the normals behind c, c and the parameters over time, the "
+        "estimated and true trajectory",
+    )
+    loc.add_argument(
+        "--record",
+        metavar="FILE.rrd",
+        help="save that view as a rerun recording, written with the other outputs (open it "
+        "later with: rerun FILE.rrd)",
     )
     loc.add_argument(
         "overrides",

@@ -41,6 +41,23 @@ class LapRecord:
     mean_error_m: float
 
 
+@dataclass(frozen=True)
+class ScanEvent:
+    """One localized scan, handed to ``run_laps``' ``on_scan`` observers after its step: the
+    sample ``index`` and its ``time_s``, the ``lap``, the ``localizer`` (its state after the
+    step; observers only read it), the step's ``result``, the ``params`` the scan was localized
+    with, the ground-truth sensor pose ``true_pose`` (4×4; evaluation only) and the CSV ``row``."""
+
+    index: int
+    time_s: float
+    lap: int
+    localizer: AdaptiveLocalizer
+    result: StepResult
+    params: dict[str, float]
+    true_pose: FloatArray
+    row: dict[str, Any]
+
+
 def run_laps(
     scenario: RaceScenario,
     frontend: FrontEndConfig,
@@ -51,6 +68,7 @@ def run_laps(
     on_row: Callable[[dict[str, Any]], None] | None = None,
     progress: bool = False,
     max_scans: int | None = None,
+    on_scan: Callable[[ScanEvent], None] | None = None,
 ) -> tuple[list[dict[str, Any]], list[LapRecord], Drive, FloatArray]:
     """Localize ``laps`` laps; returns per-scan rows, per-lap records, the drive and the
     estimated poses (NaN for scans not processed after a failure). ``max_scans`` stops after
@@ -59,7 +77,8 @@ def run_laps(
     ``controller(localizer, last_stats, i)`` may call ``set_params`` before each scan (``i`` the
     sample index of the scan about to be localized, so ``drive.times[i]`` is its time). After a
     failed lap the localizer is re-created at the next lap's ground-truth start pose (the
-    parameters carry over); within a lap it is never corrected."""
+    parameters carry over); within a lap it is never corrected. ``on_row(row)`` and
+    ``on_scan(event)`` (a :class:`ScanEvent`, e.g. a live view) observe each localized scan."""
     prior = scenario.prior_map()
     drive = scenario.drive(laps, seed)
     imu = scenario.imu(drive, seed) if frontend.motion_prior == "imu" else None
@@ -129,6 +148,8 @@ def run_laps(
         rows.append(row)
         if on_row is not None:
             on_row(row)
+        if on_scan is not None:
+            on_scan(ScanEvent(i, float(drive.times[i]), lap, loc, result, params, gt, row))
     close_lap()
     return rows, records, drive, est
 

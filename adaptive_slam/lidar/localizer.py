@@ -33,7 +33,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from kiss_icp.voxelization import voxel_down_sample
@@ -160,6 +160,21 @@ class FrontEndConfig:
     cost: CostModel = field(default_factory=CostModel)
 
 
+class LastScan(NamedTuple):
+    """What the last :meth:`AdaptiveLocalizer.step` worked on, in the sensor frame at the sweep
+    start (for views and diagnostics; read-only, never copied): ``points`` the scan's points
+    after the range crop and de-skewing, ``labels`` their feature class
+    (``features.LABEL_*``: 1 edge, 2 planar, 0 neither, −1 undefined), ``source`` the
+    downsampled points registered, ``source_is_edge`` their edge label, and ``guess`` the
+    initial guess (4×4, sensor → world) at which the score's pairs are formed."""
+
+    points: FloatArray
+    labels: NDArray[np.int8]
+    source: FloatArray
+    source_is_edge: NDArray[np.bool_]
+    guess: FloatArray
+
+
 DEFAULT_PARAMS: dict[str, float] = {
     "voxel_size_m": 1.5,
     "edge_threshold": 5e-3,
@@ -209,6 +224,11 @@ class AdaptiveLocalizer:
         self.velocity = self.pose[:3, :3] @ self.delta[:3, 3] / scan_period_s
         self._last_stamp: float | None = None
         self._submap: Submap | None = None
+        self._last_scan: LastScan | None = None
+        self._last_features: tuple[FloatArray, NDArray[np.int8]] = (
+            np.zeros((0, 3)),
+            np.zeros(0, np.int8),
+        )
         self._submap_origin = np.full(3, np.inf)
         self._since_update = 10**9
         self._last_rho: float | None = None
@@ -261,6 +281,7 @@ class AdaptiveLocalizer:
         period = scan.stamp - self._last_stamp if self._last_stamp is not None else 0.0
         self._last_stamp = scan.stamp
         source, is_edge, n_raw = self._preprocess(scan)
+        self._last_scan = LastScan(*self._last_features, source, is_edge, prediction)
         stats: dict[str, Any] = {"n_raw": n_raw, "n_down": len(source)}
         n_rebuilt = self._update_submap(prediction)
         if len(source) < 6 or self._submap is None or len(self._submap) < 6:
@@ -376,6 +397,29 @@ class AdaptiveLocalizer:
         )
         return StepResult(pose.copy(), stats)
 
+    # --- read-only state of the last step (views, diagnostics) ---------------------------------
+    @property
+    def last_scan(self) -> LastScan | None:
+        """The last stepped scan's points, feature labels, registered points and initial guess
+        (``None`` before the first :meth:`step`); see :class:`LastScan`."""
+        return self._last_scan
+
+    @property
+    def submap(self) -> Submap | None:
+        """The current local submap (world frame; the same object until it is rebuilt)."""
+        return self._submap
+
+    def score_correspondences(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The last scan's score correspondences at its initial guess, sensor frame: planar
+        points, their map normals (point-to-plane pairs) and matched edge points
+        (point-to-point) — the pairs behind c (empty before the first step or without a
+        submap). Costs one nearest-neighbour query of at most ``score_max_points`` points."""
+        last, submap = self._last_scan, self._submap
+        if last is None or submap is None or len(last.source) == 0 or len(submap) == 0:
+            empty = np.zeros((0, 3))
+            return empty, empty, empty
+        return self._score_correspondences(last.source, last.source_is_edge, last.guess, submap)
+
     # --- stages ----------------------------------------------------------------------------------
     def _preprocess(self, scan: PointCloudScan) -> tuple[FloatArray, NDArray[np.bool_], int]:
         p = self._params
@@ -388,6 +432,7 @@ class AdaptiveLocalizer:
         scan = scan.select(keep)
         n_raw = len(scan)
         if n_raw == 0:
+            self._last_features = (np.zeros((0, 3)), np.zeros(0, np.int8))
             return np.zeros((0, 3)), np.zeros(0, bool), 0
         # the two thresholds adapt independently; a planar threshold above the edge threshold
         # would label a point both, so it is capped at the edge threshold (every point labelled)
@@ -400,6 +445,7 @@ class AdaptiveLocalizer:
         pts = scan.points
         if self.config.deskew and scan.times is not None:
             pts = self._deskew(pts, scan.times)
+        self._last_features = (pts, feats.labels)
         edges = _voxel(pts[feats.edge_idx], p["voxel_size_m"])
         planes = _voxel(pts[feats.planar_idx], p["voxel_size_m"])
         source = np.concatenate([planes, edges])
