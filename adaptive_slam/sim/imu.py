@@ -13,15 +13,31 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from adaptive_slam.atomic import atomic_open
 from adaptive_slam.errors import ConfigError, InputFormatError
-from adaptive_slam.sim.vehicle import Drive
 
 FloatArray = NDArray[np.float64]
+
+
+class Motion(Protocol):
+    """What ``simulate_imu`` needs of a motion: ``times`` (its first and last entries bound the
+    samples) and world-frame ``pose_at`` (K, 4, 4), ``acceleration_at`` (K, 3) without gravity and
+    ``angular_velocity_at`` (K, 3) at times (K,) — a ``sim.vehicle.Drive`` or a
+    ``sim.pose_spline.PoseSpline``."""
+
+    times: FloatArray
+
+    def pose_at(self, t: ArrayLike) -> FloatArray: ...
+
+    def acceleration_at(self, t: ArrayLike) -> FloatArray: ...
+
+    def angular_velocity_at(self, t: ArrayLike) -> FloatArray: ...
+
 
 IMU_CSV_COLUMNS = (
     "t_s",
@@ -113,7 +129,7 @@ def _noise_and_bias(
 
 
 def simulate_imu(
-    drive: Drive,
+    drive: Motion,
     rate_hz: float = 200.0,
     noise: ImuNoise | None = None,
     rng: np.random.Generator | None = None,
