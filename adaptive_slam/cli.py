@@ -271,6 +271,33 @@ def cmd_icp_ab(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_simulate_drive(args: argparse.Namespace) -> int:
+    """A simulated urban LiDAR-inertial drive along a KITTI trajectory, written as one folder."""
+    from adaptive_slam.sim.urban_drive import simulate_urban_drive
+
+    def progress(i: int, n: int) -> None:
+        if sys.stderr.isatty() and (i == n or i % 10 == 0):
+            print(f"\rsimulate-drive: {i}/{n} sweeps", end="\n" if i == n else "", file=sys.stderr)
+
+    record = simulate_urban_drive(
+        args.poses,
+        args.out,
+        frames=args.frames,
+        max_seconds=args.max_seconds,
+        seed=args.seed,
+        calib=args.calib,
+        progress=progress,
+    )
+    scans = record["frames"]
+    seconds = record["timing_s"]["scans_and_write"]
+    print(
+        f"{args.out}: {scans} sweeps ({record['points_per_scan_mean']:.0f} points each), "
+        f"{record['path_length_m']:.0f} m, IMU at {record['imu_rate_hz']:g} Hz; "
+        f"{scans / max(seconds, 1e-9):.1f} scans/s"
+    )
+    return 0
+
+
 def _localize_overrides(args: argparse.Namespace) -> list[str]:
     mapping = {
         "scenario.track": args.track,
@@ -740,6 +767,36 @@ def build_parser() -> argparse.ArgumentParser:
         help="overrides of conf/localize.yaml, e.g. frontend.params.voxel_size_m=2",
     )
     loc.set_defaults(func=cmd_localize)
+
+    sd = command(
+        "simulate-drive",
+        "a simulated urban LiDAR-inertial drive along a KITTI trajectory",
+        "Simulate a LiDAR-inertial drive through a seeded urban world (buildings, parked cars, "
+        "trees, poles, walls, open stretches) along a KITTI ground-truth trajectory: a 64-beam "
+        "LiDAR at 10 Hz with motion distortion and a 100 Hz IMU with noise and bias random walk, "
+        "written to --out as a KITTI-style folder (velodyne/, times.txt, poses.txt in the LiDAR "
+        "frame, imu.csv with the true biases, drive.json).",
+        "adaptive-slam simulate-drive --poses ../shared/data/kitti-poses/04.txt "
+        "--out outputs/drives/04",
+        "adaptive-slam simulate-drive --poses ../shared/data/kitti-poses/00.txt --frames 500 "
+        "--seed 1 --out outputs/drives/00",
+    )
+    sd.add_argument(
+        "--poses", required=True, help="KITTI poses (12 columns, or 13 with a leading time)"
+    )
+    sd.add_argument("--out", required=True, help="output folder (replaced as a whole)")
+    length = sd.add_mutually_exclusive_group()
+    length.add_argument("--frames", type=int, metavar="N", help="simulate the first N sweeps")
+    length.add_argument(
+        "--max-seconds", type=float, metavar="S", help="simulate the first S seconds"
+    )
+    sd.add_argument("--seed", type=int, default=0, help="seed of the world, LiDAR and IMU noise")
+    sd.add_argument(
+        "--calib",
+        help="KITTI calib.txt whose Tr: (velodyne -> camera 0) converts the poses "
+        "(default: the sequence 00-02 Tr)",
+    )
+    sd.set_defaults(func=cmd_simulate_drive)
 
     # `train` is dispatched to Hydra before argparse (see main); listed here for the overview only
     sub.add_parser(
