@@ -372,3 +372,35 @@ def test_race_env_motion_prior_override_is_checked() -> None:
 
     with pytest.raises(ConfigError, match=r"env\.motion_prior='kalman'.*imu"):
         make_race_env(motion_prior="kalman")
+
+
+@pytest.mark.slow
+def test_race_env_observes_the_imu_window() -> None:
+    # the race env's simulated 100 Hz IMU as the shared encoder's tokens: the samples since the
+    # previous scan (10 at 10 Hz scans), newest last and left-padded; c and the parameters as
+    # the context; the flat observation is unchanged by it
+    from adaptive_slam.envs.race import make_race_env
+
+    env = make_race_env(max_steps=3, seed=1)
+    spec = env.observation_spec
+    assert spec["imu"].shape == (16, 6) and spec["imu_mask"].shape == (16,)
+    n_params = len(env.param_specs)
+    assert spec["context"].shape == (env.score_dim + n_params,)
+    td = env.reset()
+    assert not td["imu_mask"].any()  # nothing before the first scan
+    td["action"] = torch.zeros(env.action_spec.shape)
+    nxt = env.step(td)["next"]
+    mask = nxt["imu_mask"]
+    assert int(mask.sum()) == 10 and bool(mask[-10:].all())
+    imu = nxt["imu"][mask]
+    assert torch.all(nxt["imu"][~mask] == 0)
+    # the accelerometer reads the specific force: about +g on z for a car on the ground
+    assert 8.0 < float(imu[:, 2].mean()) < 11.5
+    obs = nxt["observation"]
+    np.testing.assert_allclose(nxt["context"][: env.score_dim], obs[6 : 6 + env.score_dim])
+    np.testing.assert_allclose(nxt["context"][env.score_dim :], obs[6 + env.score_dim :])
+    # the same lap gives the same samples (the IMU has its own seeded stream)
+    env.set_seed(1)
+    td2 = env.reset()
+    td2["action"] = torch.zeros(env.action_spec.shape)
+    assert torch.equal(env.step(td2)["next", "imu"], nxt["imu"])

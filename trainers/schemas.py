@@ -29,6 +29,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from adaptive_slam.envs.param_adapt import Context, PoseObs
 from adaptive_slam.errors import ConfigError
 
 __all__ = [
@@ -79,21 +80,6 @@ _BOUNDS = (
     ("le", "<=", operator.le),
     ("lt", "<", operator.lt),
 )
-
-
-class Context(str, Enum):
-    """The score in the parameter-adaptation state (``ParamAdaptEnv(context=...)``)."""
-
-    constrainability = "constrainability"
-    eigenvalues = "eigenvalues"
-
-
-class PoseObs(str, Enum):
-    """The pose feature of the parameter-adaptation state (``ParamAdaptEnv(pose_obs=...)``)."""
-
-    increment = "increment"
-    velocity = "velocity"
-    none = "none"
 
 
 class TimeSource(str, Enum):
@@ -168,6 +154,7 @@ class RaceEnvSchema:
     pose_obs: PoseObs = MISSING
     standstill_s: float = num(ge=0)
     param_names: list[str] | None = MISSING
+    imu_window: int = num(16, ge=1)
 
 
 # --- reward/ ------------------------------------------------------------------------------------

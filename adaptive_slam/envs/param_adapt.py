@@ -15,6 +15,14 @@ is the paper's pose + constrainability score, here [pose feature, score, paramet
 * parameters (``include_params_in_obs``): the controlled parameters mapped to [−1, 1] over their
   safe ranges — incremental actions mean the policy must know where inside the ranges it is.
 
+With ``imu_window`` (a source with an IMU, :class:`ImuWindowSource`: the race track's simulated
+100 Hz IMU) the state also comes as the two token types of the shared temporal encoder
+(``modules.SharedTemporalEncoder``): ``imu`` (imu_window, 6) the IMU samples [acc (3) m/s², gyro
+(3) rad/s, sensor frame] taken since the previous scan (newest last, left-padded, at most
+``imu_window`` of them), ``imu_mask`` (imu_window,) True on valid rows, and ``context`` the score
+followed by the parameter feature (score_dim + n_params). IMU samples are measurements (noise
+and bias included), never ground truth.
+
 Ground truth never enters the observation or the reward. It is exposed for loggers in
 :attr:`ParamAdaptEnv.last_info` and, with ``info_keys=True``, in the tensordict under ``("info",
 ...)`` (reward terms, skip / health flags, the ground-truth position error); controllers must not
@@ -26,7 +34,8 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Sequence
-from typing import Any, Literal
+from enum import Enum
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -45,14 +54,54 @@ from adaptive_slam.pipeline import ParamSpec, Pipeline, StepResult
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
-Context = Literal["constrainability", "eigenvalues"]
-PoseObs = Literal["increment", "velocity", "none"]
+
+
+class Context(str, Enum):
+    """The score in the state (``context=``): the constrainability score c ∈ [0, 1]^k, or the raw
+    eigenvalues of JᵀJ (the racing paper's baseline)."""
+
+    constrainability = "constrainability"
+    eigenvalues = "eigenvalues"
+
+
+class PoseObs(str, Enum):
+    """The pose feature of the state (``pose_obs=``): the increment since the previous scan, the
+    same per second, or none."""
+
+    increment = "increment"
+    velocity = "velocity"
+    none = "none"
+
+
+def enum_value(kind: type[Enum], value: Any, key: str) -> str:
+    """``value`` (a member or its string) as the member's string; :class:`ConfigError` naming
+    ``key`` and the choices otherwise."""
+    try:
+        return str(kind(value).value)
+    except ValueError:
+        choices = ", ".join(repr(m.value) for m in kind)
+        raise ConfigError(f"{key} must be one of {choices}, got {value!r}") from None
+
+
+@runtime_checkable
+class ImuWindowSource(Protocol):
+    """A scan source with an IMU: ``imu_samples(t0, t1)`` the samples with time in (t0, t1] as a
+    (K, 6) array [acc, gyro] (``t0`` ``None``: none before ``t1``'s scan period)."""
+
+    def imu_samples(self, t0: float | None, t1: float) -> FloatArray: ...
+
+
+#: Width of one IMU token: specific force (3) and turn rate (3).
+IMU_TOKEN_DIM = 6
 
 #: The scalar float32 entries under ``("info", ...)`` when ``info_keys=True``: the reward terms,
 #: ``skipped`` and ``healthy`` (0 / 1) and ``position_error_m`` (NaN without ground truth).
 INFO_KEYS: tuple[str, ...] = (*TERM_KEYS, "skipped", "healthy", "position_error_m")
 
-_CONTEXT_KEYS = {"constrainability": "constrainability", "eigenvalues": "hessian_eigenvalues"}
+_CONTEXT_KEYS = {
+    Context.constrainability.value: "constrainability",
+    Context.eigenvalues.value: "hessian_eigenvalues",
+}
 
 
 def _as_matrix(pose: Any) -> FloatArray:
@@ -99,8 +148,10 @@ class ParamAdaptEnv(EnvBase):
     sources give ground truth in the estimate's frame.
 
     Specs: ``observation`` (pose_dim·[pose_obs ≠ none] + score_dim + n_params·[include]) float32,
-    ``action`` in [−1, 1]^n_params, ``reward`` (1,), ``done`` / ``terminated`` / ``truncated``
-    (1,) bool, and with ``info_keys`` the :data:`INFO_KEYS` scalars under ``"info"``.
+    with ``imu_window`` also ``imu`` (imu_window, 6), ``imu_mask`` (imu_window,) bool and
+    ``context`` (score_dim + n_params), ``action`` in [−1, 1]^n_params, ``reward`` (1,),
+    ``done`` / ``terminated`` / ``truncated`` (1,) bool, and with ``info_keys`` the
+    :data:`INFO_KEYS` scalars under ``"info"``.
     """
 
     def __init__(
@@ -109,8 +160,8 @@ class ParamAdaptEnv(EnvBase):
         source: ScanSource,
         reward: RewardConfig | None = None,
         *,
-        context: Context = "constrainability",
-        pose_obs: PoseObs = "increment",
+        context: Context | str = Context.constrainability,
+        pose_obs: PoseObs | str = PoseObs.increment,
         param_names: Sequence[str] | None = None,
         carry_params: bool = True,
         max_steps: int | None = None,
@@ -120,21 +171,22 @@ class ParamAdaptEnv(EnvBase):
         seed: int | None = None,
         device: str | torch.device = "cpu",
         fail_threshold_m: float | None = None,
+        imu_window: int | None = None,
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([]))
         # evaluation protocol only: an episode (a lap) whose ground-truth position error exceeds
         # this is truncated — it never enters an observation or a reward
         self.fail_threshold_m = fail_threshold_m
-        if context not in _CONTEXT_KEYS:
-            raise ConfigError(
-                f"context must be 'constrainability' or 'eigenvalues', got {context!r}"
-            )
-        if pose_obs not in ("increment", "velocity", "none"):
-            raise ConfigError(
-                f"pose_obs must be 'increment', 'velocity' or 'none', got {pose_obs!r}"
-            )
+        context = enum_value(Context, context, "context")
+        pose_obs = enum_value(PoseObs, pose_obs, "pose_obs")
         if max_steps is not None and max_steps < 1:
             raise ConfigError(f"max_steps must be >= 1 or None, got {max_steps}")
+        if imu_window is not None:
+            if imu_window < 1:
+                raise ConfigError(f"imu_window must be >= 1 or None, got {imu_window}")
+            if not isinstance(source, ImuWindowSource):
+                raise ConfigError(f"imu_window: the scan source {type(source).__name__} has no IMU")
+        self.imu_window = imu_window
         self.pipeline_factory = pipeline_factory
         self.source = source
         self.reward_config = reward or RewardConfig()
@@ -163,6 +215,9 @@ class ParamAdaptEnv(EnvBase):
         self._prev_time: float | None = None
         self._pose_feature = np.zeros(self._pose_feature_dim)
         self._score = np.zeros(self.score_dim)
+        self._imu_time: float | None = None  # the end of the last IMU window
+        self._imu_tokens = np.zeros((imu_window or 0, IMU_TOKEN_DIM))
+        self._imu_valid = np.zeros(imu_window or 0, dtype=bool)
         self._gt_anchor: FloatArray | None = None
         self._episode_steps = 0
         self.last_info: dict[str, Any] = {}
@@ -222,6 +277,16 @@ class ParamAdaptEnv(EnvBase):
         obs: dict[str, Any] = {
             "observation": Unbounded(shape=(self.obs_dim,), dtype=torch.float32, device=dev)
         }
+        if self.imu_window is not None:
+            obs["imu"] = Unbounded(
+                shape=(self.imu_window, IMU_TOKEN_DIM), dtype=torch.float32, device=dev
+            )
+            obs["imu_mask"] = Categorical(
+                n=2, shape=(self.imu_window,), dtype=torch.bool, device=dev
+            )
+            obs["context"] = Unbounded(
+                shape=(self.score_dim + len(self.param_specs),), dtype=torch.float32, device=dev
+            )
         if self.info_keys:
             obs["info"] = Composite(
                 {k: Unbounded(shape=(), dtype=torch.float32, device=dev) for k in INFO_KEYS},
@@ -263,11 +328,13 @@ class ParamAdaptEnv(EnvBase):
         self._prev_pose = result.pose
         self._prev_time = _timestamp(info)
         self._score = self._read_score(result.stats)
+        self._imu_time = None
+        self._update_imu(info)
         self._gt_anchor = None
         error = self._position_error(result.pose, info, first_pose=True)
         terms = dict.fromkeys(TERM_KEYS, 0.0)
         self._record(result, info, terms, error, [])
-        out = TensorDict({"observation": self._observation()}, batch_size=())
+        out = TensorDict(self._observation(), batch_size=())
         flag = torch.zeros(1, dtype=torch.bool, device=self.device)
         out.update({"done": flag, "terminated": flag.clone(), "truncated": flag.clone()})
         if self.info_keys:
@@ -294,6 +361,7 @@ class ParamAdaptEnv(EnvBase):
             else:
                 self._prev_stats = stats
             self._update_state(result, info)
+        self._update_imu(info)
         error = self._position_error(result.pose, info)
         self._record(result, info, terms, error, clamped)
         failed = (
@@ -312,7 +380,7 @@ class ParamAdaptEnv(EnvBase):
         dev = self.device
         out = TensorDict(
             {
-                "observation": self._observation(),
+                **self._observation(),
                 "reward": torch.tensor([reward], dtype=torch.float32, device=dev),
                 "done": torch.tensor([truncated], dtype=torch.bool, device=dev),
                 "terminated": torch.zeros(1, dtype=torch.bool, device=dev),
@@ -400,15 +468,45 @@ class ParamAdaptEnv(EnvBase):
             out[i] = 2.0 * (self._theta[s.name] - s.low) / span - 1.0 if span > 0 else 0.0
         return out
 
-    def _observation(self) -> torch.Tensor:
+    def _update_imu(self, info: dict[str, Any]) -> None:
+        """The IMU window: the samples since the previous scan's time, newest last."""
+        if self.imu_window is None:
+            return
+        t = _timestamp(info)
+        if t is None:
+            raise ConfigError("imu_window: the scan source gives no 'timestamp' to cut IMU windows")
+        assert isinstance(self.source, ImuWindowSource)
+        samples = np.asarray(self.source.imu_samples(self._imu_time, t), dtype=float)
+        samples = samples.reshape(-1, IMU_TOKEN_DIM)[-self.imu_window :]
+        n = len(samples)
+        self._imu_tokens = np.zeros((self.imu_window, IMU_TOKEN_DIM))
+        self._imu_valid = np.zeros(self.imu_window, dtype=bool)
+        if n:
+            self._imu_tokens[-n:] = samples
+            self._imu_valid[-n:] = True
+        self._imu_time = t
+
+    def _finite(self, values: FloatArray) -> FloatArray:
+        if not np.all(np.isfinite(values)):
+            self.counters["n_nonfinite_obs"] += 1
+            values = np.nan_to_num(values, nan=0.0, posinf=0.0, neginf=0.0)
+        return values
+
+    def _observation(self) -> dict[str, torch.Tensor]:
+        dev = self.device
+        params = self._params_feature()
         parts = [self._pose_feature, self._score]
         if self.include_params_in_obs:
-            parts.append(self._params_feature())
-        obs = np.concatenate(parts)
-        if not np.all(np.isfinite(obs)):
-            self.counters["n_nonfinite_obs"] += 1
-            obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
-        return torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+            parts.append(params)
+        obs = self._finite(np.concatenate(parts))
+        out = {"observation": torch.as_tensor(obs, dtype=torch.float32, device=dev)}
+        if self.imu_window is not None:
+            context = self._finite(np.concatenate([self._score, params]))
+            tokens = self._finite(self._imu_tokens)
+            out["imu"] = torch.as_tensor(tokens, dtype=torch.float32, device=dev)
+            out["imu_mask"] = torch.as_tensor(self._imu_valid, device=dev)
+            out["context"] = torch.as_tensor(context, dtype=torch.float32, device=dev)
+        return out
 
     def _position_error(
         self, pose: Any, info: dict[str, Any], first_pose: bool = False

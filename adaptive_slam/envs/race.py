@@ -68,6 +68,7 @@ class RaceLapSource:
         self._drive: Drive | None = None
         self._iter: Any = None
         self._lap_seed = seed
+        self._imu: ImuStream | None = None
 
     def reset(self, seed: int | None = None) -> None:
         """Start a lap: ``seed`` picks it (default the next one of the source's own sequence)."""
@@ -77,6 +78,7 @@ class RaceLapSource:
         standstill = self.standstill_s if self._episode == 0 else 0.0
         self._drive = self.scenario.drive(1, lap_seed, standstill_s=standstill)
         self._iter = scans_of_drive(self.scenario, self._drive, lap_seed)
+        self._imu = None
 
     def next(self) -> tuple[Any, dict[str, Any]] | None:
         """The next scan of the lap and its ground-truth info, or ``None`` at the lap's end."""
@@ -99,9 +101,22 @@ class RaceLapSource:
         return None if self._drive is None else self._drive.poses[0]
 
     def imu(self) -> ImuStream:
-        """The lap's IMU stream (for the ``imu`` motion prior)."""
+        """The lap's IMU stream (for the ``imu`` motion prior and the IMU-window observation),
+        simulated once per lap from the lap's seed."""
         assert self._drive is not None
-        return self.scenario.imu(self._drive, self._lap_seed)
+        if self._imu is None:
+            self._imu = self.scenario.imu(self._drive, self._lap_seed)
+        return self._imu
+
+    def imu_samples(self, t0: float | None, t1: float) -> FloatArray:
+        """The lap's IMU samples with time in (t0, t1] (``t0`` ``None``: none), (K, 6)
+        [acc, gyro] in the sensor frame: measurements, noise and bias included."""
+        imu = self.imu()
+        if t0 is None:
+            return np.zeros((0, 6))
+        lo = int(np.searchsorted(imu.times, t0, side="right"))
+        hi = int(np.searchsorted(imu.times, t1, side="right"))
+        return np.concatenate([imu.acc[lo:hi], imu.gyro[lo:hi]], axis=1)
 
     def initial_velocity(self) -> FloatArray:
         """Ground-truth motion over one scan period at the lap start (4×4, sensor frame)."""
@@ -124,6 +139,7 @@ def make_race_env(
     pose_obs: str = "increment",
     standstill_s: float = 0.0,
     param_names: list[str] | None = None,
+    imu_window: int = 16,
 ) -> ParamAdaptEnv:
     """The race-track parameter-adaptation environment.
 
@@ -132,7 +148,9 @@ def make_race_env(
     motion prior (``constant_velocity`` or ``imu``); ``scenario`` overrides
     :class:`ScenarioConfig` keys (e.g. ``{"world": {"ground_roughness_m": 0.03}}``); ``laps`` is
     informational for the trainer (one episode = one lap); ``standstill_s`` the warm-start
-    standstill before the first lap."""
+    standstill before the first lap; ``imu_window`` the IMU samples per observation (the
+    ``imu`` / ``imu_mask`` / ``context`` tokens of the shared encoder; 10 per scan at 100 Hz IMU
+    and 10 Hz scans, the rest padding)."""
     del laps  # one episode per lap; the trainer decides how many steps to run
     if engine is not None and engine not in ENGINES:  # checked before the (slow) map survey
         raise ConfigError(f"env.engine={engine!r}: use one of {', '.join(ENGINES)}")
@@ -160,10 +178,11 @@ def make_race_env(
         factory,
         source,
         reward or RewardConfig(),
-        context=context,  # type: ignore[arg-type]
-        pose_obs=pose_obs,  # type: ignore[arg-type]
+        context=context,
+        pose_obs=pose_obs,
         param_names=param_names,
         max_steps=max_steps,
         seed=seed,
         fail_threshold_m=scen_cfg.fail_threshold_m,
+        imu_window=imu_window,
     )
