@@ -44,6 +44,16 @@ def _read(path: Path) -> dict[tuple[str, bool], list[dict[str, Any]]]:
     return rows
 
 
+def _blueprint_views(path: Path) -> set[str]:
+    """The views of the layout stored with the recording (its blueprint store)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    paths = {chunk.entity_path for chunk in reader.stream(store=store)}
+    return {p for p in paths if p.startswith("/view/") and p.count("/") == 2}
+
+
 def _scalars(rows: list[dict[str, Any]]) -> np.ndarray:
     values = [r["Scalars:scalars"] for r in rows]
     assert all(len(v) == 1 for v in values)
@@ -127,6 +137,8 @@ def test_recording_holds_the_fig3_picture(recorded: tuple[Path, list[dict[str, s
     assert len(rows[("/world/prior_map", True)]) == 1
     assert len(rows[("/world/prior_map", True)][0]["Points3D:positions"]) > 1000
     assert 1 <= len(rows[("/world/submap", False)]) <= N_SCANS
+    # the layout comes with it: the 3D view, c, one plot per parameter, the error
+    assert len(_blueprint_views(rrd)) == 3 + len(params)
 
 
 def test_unfinished_recording_leaves_nothing(tmp_path: Path) -> None:
