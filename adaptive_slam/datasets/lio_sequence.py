@@ -348,7 +348,7 @@ def oxts_poses(oxts: FloatArray) -> FloatArray:
     return poses
 
 
-def _interpolate_poses(times: FloatArray, poses: FloatArray, query: FloatArray) -> FloatArray:
+def interpolate_poses(times: FloatArray, poses: FloatArray, query: FloatArray) -> FloatArray:
     """Poses at ``query``: positions linear (extrapolated past the ends), rotations by Slerp
     (held at the end values outside ``times``)."""
     out = np.tile(np.eye(4), (len(query), 1, 1))
@@ -424,7 +424,7 @@ def _read_kitti_raw(folder: Path) -> LioSequence:
     # LiDAR poses in the Mercator frame, then a gravity-aligned world at the first LiDAR position
     # with x along its heading
     t_world_velo = oxts_poses(oxts) @ np.linalg.inv(t_velo_imu)
-    at_stamps = _interpolate_poses(t_imu, t_world_velo, stamps)
+    at_stamps = interpolate_poses(t_imu, t_world_velo, stamps)
     first = at_stamps[0]
     yaw0 = float(np.arctan2(first[1, 0], first[0, 0]))
     g = np.eye(4)
