@@ -384,11 +384,9 @@ def _check_view_flags(args: argparse.Namespace) -> Path | None:
     """``localize --view`` / ``--record``, checked before any work: the path to record to."""
     if not (args.view or args.record):
         return None
-    from adaptive_slam.apps.race_view import check_record_path, check_view
+    from adaptive_slam.apps.race_view import check_flags
 
-    if args.view:
-        check_view()
-    return check_record_path(args.record) if args.record else None
+    return check_flags(args.view, args.record)
 
 
 def _race_view(view: bool, record: Path | None) -> Any:

@@ -188,6 +188,18 @@ def test_view_without_a_display_is_refused(
     assert list(tmp_path.iterdir()) == []
 
 
+def test_rerun_switched_off_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    no_work(monkeypatch)
+    monkeypatch.setenv("RERUN", "off")
+    rrd = str(tmp_path / "run.rrd")
+    argv = ["localize", "--no-progress", "--out", str(tmp_path / "out"), "--record", rrd]
+    assert main(argv) == 2
+    one_error_line(capsys, "--record", "$RERUN")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_the_package_does_not_import_rerun_without_a_view() -> None:
     import subprocess
     import sys

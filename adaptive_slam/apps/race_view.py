@@ -62,6 +62,21 @@ _CLASSES = (
 )
 
 
+def check_flags(view: bool, record: str | None) -> Path | None:
+    """``--view`` and ``--record``, checked before any work (``ConfigError`` naming the flag):
+    a display for the viewer, a writable ``.rrd`` path, rerun not switched off (``$RERUN``);
+    the path to record to."""
+    if view:
+        check_view()
+    path = check_record_path(record) if record is not None else None
+    import rerun as rr
+
+    if not rr.is_enabled(rr.RecordingStream(APPLICATION_ID)):
+        flag = "--view" if view else "--record"
+        raise ConfigError(f"{flag}: rerun is switched off in this environment ($RERUN)")
+    return path
+
+
 def check_record_path(value: str) -> Path:
     """``--record``'s path, proven writable before any work: it must end in ``.rrd``, must not
     be a folder, and its folder (or the nearest one that exists) must take a new file.
