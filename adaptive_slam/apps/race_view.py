@@ -29,6 +29,7 @@ view is made: the rest of the package does not pay for it.
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import tempfile
@@ -38,7 +39,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from adaptive_slam.errors import ConfigError
+from adaptive_slam.errors import AdaptiveSlamError, ConfigError
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from adaptive_slam.apps.race_laps import ScanEvent
@@ -51,6 +54,10 @@ C_AXES = ("rot_x", "rot_y", "rot_z", "trans_x", "trans_y", "trans_z")
 #: scans per line-strip entity of a trajectory (each scan re-logs at most this many points)
 TRAIL_BLOCK = 100
 APPLICATION_ID = "adaptive_slam_localize"
+#: the port of the viewer --view spawns or joins (rerun's default)
+VIEWER_PORT = 9876
+#: how long the end of a run waits for the viewer to take the last scans
+FLUSH_TIMEOUT_S = 10.0
 
 # feature classes of the scan (features.LABEL_*, undefined −1 shown as class 3)
 _CLASS_NONE, _CLASS_EDGE, _CLASS_PLANAR, _CLASS_UNDEFINED = 0, 1, 2, 3
@@ -175,6 +182,20 @@ class RaceView:
         self._tmp: Path | None = None
         self._made: list[Path] = []
         sinks: list[Any] = []
+        if view:  # first: a viewer that cannot start stops the run before anything is made
+            # joins a viewer already listening on the port, else starts one and waits for it
+            rr.spawn(
+                port=VIEWER_PORT,
+                connect=False,
+                executable_path=_viewer_executable(),
+                recording=self._rec,
+            )
+            if not _listening(VIEWER_PORT):
+                raise AdaptiveSlamError(
+                    f"--view: the rerun viewer did not start on port {VIEWER_PORT} (its own "
+                    "message is above); record the run with --record FILE.rrd instead"
+                )
+            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{VIEWER_PORT}/proxy"))
         if record is not None:
             missing = []
             for folder in [record.parent, *record.parent.parents]:
@@ -187,10 +208,6 @@ class RaceView:
             os.close(fd)
             self._tmp = Path(tmp)
             sinks.append(rr.FileSink(self._tmp))
-        if view:
-            port = 9876
-            rr.spawn(port=port, connect=False, executable_path=_viewer_executable())
-            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
         blueprint = rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Spatial3DView(
@@ -333,7 +350,10 @@ class RaceView:
         return self.record
 
     def _finish(self) -> None:
-        self._rec.flush()
+        try:
+            self._rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:  # a viewer closed or never reached: the file is still whole
+            log.warning("rerun: %s; the live view may lack the last scans", _first_line(exc))
         self._rec.disconnect()  # finalizes the file sink (footer); the viewer keeps its data
 
     def close(self) -> None:
@@ -360,6 +380,20 @@ def _param_names() -> list[str]:
     from adaptive_slam.lidar.localizer import PARAM_SPACE
 
     return [spec.name for spec in PARAM_SPACE]
+
+
+def _listening(port: int) -> bool:
+    """Whether something accepts connections on ``127.0.0.1:port``."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.settimeout(2.0)
+        return sock.connect_ex(("127.0.0.1", port)) == 0
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def _viewer_executable() -> str | None:
