@@ -6,6 +6,8 @@ Sub-commands:
 - ``icp-ab``: the AGV paper's A/B scan-matching experiment on the simulated room.
 - ``localize``: simulate laps on a race track and localize them against its prior map with a
   static front-end configuration (``conf/localize.yaml``, ``conf/frontend/*.yaml``).
+- ``lio``: the LiDAR-inertial SLAM (GTSAM iSAM2 keyframe graph) on a drive folder
+  (``adaptive_slam.apps.lio_run``).
 - ``train``: a training or baseline run (``conf/config.yaml``); every further argument goes to the
   Hydra app, e.g. ``adaptive-slam train env=race controller=sac`` or ``-m reward.w_res=0.5,1,2``.
 - ``summarize``: collect a multirun directory into one table (``summary.csv``).
@@ -295,6 +297,18 @@ def cmd_simulate_drive(args: argparse.Namespace) -> int:
         f"{record['path_length_m']:.0f} m, IMU at {record['imu_rate_hz']:g} Hz; "
         f"{scans / max(seconds, 1e-9):.1f} scans/s"
     )
+    return 0
+
+
+def cmd_lio(args: argparse.Namespace) -> int:
+    """The LiDAR-inertial SLAM over a sequence folder, its outputs written as one set."""
+    from adaptive_slam.apps.lio_run import run_lio_command
+
+    run = run_lio_command(args.data, args.out, args.reference, not args.no_imu, args.frames)
+    keys = ("sweeps", "keyframes", "loop_attempts", "loops_accepted", "loops_wrong", "ATE_T_m",
+            "ATE_T_percent", "ATE_R_deg", "scans_per_s")
+    print(json.dumps({k: run.metrics[k] for k in keys if k in run.metrics}, indent=2))
+    print(f"wrote {args.out}")
     return 0
 
 
@@ -795,6 +809,34 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: the sequence 00-02 Tr)",
     )
     sd.set_defaults(func=cmd_simulate_drive)
+
+    lio = command(
+        "lio",
+        "LiDAR-inertial SLAM (GTSAM iSAM2 keyframe graph) on a drive folder",
+        "The LIO-SAM-like LiDAR-inertial SLAM on a sequence folder (a simulate-drive output, a "
+        "KITTI-style folder with imu.csv, or a KITTI raw drive): IMU-de-skewed LOAM-style "
+        "features registered to a local map, keyframes in a GTSAM iSAM2 graph with IMU, "
+        "odometry and loop-closure factors. Writes trajectory.tum, trajectory.kitti, "
+        "groundtruth.tum (with a reference or the folder's own ground truth), map.ply, "
+        "keyframes.csv, decisions.csv and metrics.json to --out as one set.",
+        "adaptive-slam lio --data outputs/drives/04 --out outputs/lio04",
+        "adaptive-slam lio --data outputs/drives/04 --no-imu --frames 100 --out outputs/lo04",
+    )
+    lio.add_argument("--data", required=True, help="the sequence folder")
+    lio.add_argument(
+        "--reference",
+        help="reference poses: TUM (8 columns) or KITTI (12 columns, one per sweep; 13 with a "
+        "leading time); default: the folder's own ground truth, if any",
+    )
+    lio.add_argument(
+        "--no-imu",
+        action="store_true",
+        help="LiDAR-only odometry with the same front-end (constant-velocity prediction, no IMU "
+        "factors, no loops)",
+    )
+    lio.add_argument("--frames", type=int, metavar="N", help="process the first N sweeps only")
+    lio.add_argument("--out", required=True, help="output directory")
+    lio.set_defaults(func=cmd_lio)
 
     # `train` is dispatched to Hydra before argparse (see main); listed here for the overview only
     sub.add_parser(

@@ -1,0 +1,640 @@
+"""The LiDAR-inertial SLAM: an IMU-seeded scan-to-local-map front-end feeding a keyframe factor
+graph (GTSAM iSAM2) with IMU, LiDAR-odometry and loop-closure factors — a LIO-SAM-like baseline.
+
+One sweep (``LioSlam.step``):
+
+1. predict: propagate the last sweep's pose with the IMU (velocity and bias from the last
+   keyframe's optimised state, integrated forward; ``use_imu=False``: constant velocity from the
+   last two sweeps), at the sweep start and at knots over the sweep;
+2. de-skew the sweep with that motion and take its LOAM-style features, voxelised;
+3. register them to the local map (the last keyframes' features) from the prediction, with the
+   project's engine (``lidar.registration.make_engine``);
+4. keyframe decision (a hook: :mod:`adaptive_slam.lio.decisions`); for a keyframe: the graph gets
+   the LiDAR-odometry factor from the previous keyframe and the ``CombinedImuFactor`` over the
+   preintegrated IMU between them; the optimised pose, velocity and bias feed back into the
+   front-end (the next prediction starts from them) and the local map is rebuilt;
+5. loop decision for the keyframe (a hook) on the LIO-SAM radius candidate and the Scan Context
+   retrieval; an attempt is verified by registering the keyframe to the candidate's ±25-keyframe
+   submap (accepted when converged with fitness ≤ 0.3, PCL's fitness score as LIO-SAM), and an
+   accepted loop becomes a between factor whose variance is the fitness.
+
+Ground truth never enters this module.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adaptive_slam.datasets.pointcloud import PointCloudScan
+from adaptive_slam.errors import ConfigError
+from adaptive_slam.geometry import se3
+from adaptive_slam.lidar.features import FeatureConfig
+from adaptive_slam.lidar.registration import Submap, make_engine
+from adaptive_slam.lio import scan_context as sc
+from adaptive_slam.lio.decisions import (
+    DecisionLog,
+    Decisions,
+    HeuristicDecisions,
+    KeyframeCandidate,
+    LoopCandidate,
+)
+from adaptive_slam.lio.frontend import LocalMap, registration_cloud, submap_of, voxel_downsample
+from adaptive_slam.lio.graph import KeyframeGraph, KeyframeState, pose_sigmas
+from adaptive_slam.lio.imu import (
+    ImuNoiseModel,
+    gravity_aligned_rotation,
+    predict_poses,
+    preintegrate,
+)
+from adaptive_slam.sim.imu import ImuData
+
+FloatArray = NDArray[np.float64]
+
+
+class LioSource(Protocol):
+    """What the pipeline reads (``datasets.lio_sequence.LioSequence`` and
+    ``lio.synthetic.SyntheticLioSequence``): sweep-start ``stamps`` (K,), ``scan(i)`` with
+    per-point ``times``, ``imu`` in the LiDAR frame, ``sweep_period_s``."""
+
+    stamps: FloatArray
+    sweep_period_s: float
+    imu: ImuData
+
+    def scan(self, i: int) -> PointCloudScan: ...
+
+
+@dataclass(frozen=True)
+class LioConfig:
+    """Settings of the pipeline (metres, radians, seconds).
+
+    Front-end: ``min_range_m`` / ``max_range_m`` crop each sweep; ``features`` (LOAM-style
+    edge + planar points; ``None``: all points) voxelised at ``voxel_m`` are registered by
+    ``engine`` (a ``make_engine`` name) with ``max_correspondence_m`` and ``max_iterations``
+    against the last ``local_map_keyframes`` keyframes voxelised at ``map_voxel_m`` (rebuilt
+    every ``map_every_keyframes`` keyframes and after a loop);
+    ``inlier_distance_m`` defines the registration quality. ``bootstrap_correspondence_m``: the
+    correspondence distance of the second sweep, registered before any velocity is known.
+    Back-end: ``odometry_sigmas`` (rad, m) of the LiDAR-odometry factor; ``imu_noise`` of the
+    preintegration; ``gravity`` m/s². Loops: ``loop_submap_half_width`` keyframes around the
+    candidate, ``loop_fitness_max`` (PCL's fitness score, m²), verification correspondence
+    distances ``loop_correspondence_m`` (coarse to fine), ``scan_context`` settings.
+    ``use_imu=False``: LiDAR-only odometry with the same front-end (constant-velocity
+    prediction and de-skew, no IMU factors, no loops). ``num_threads`` for small_gicp."""
+
+    use_imu: bool = True
+    loops: bool = True
+    engine: str = "gicp"
+    num_threads: int = 1
+    min_range_m: float = 2.0
+    max_range_m: float = 100.0
+    features: FeatureConfig | None = field(default_factory=FeatureConfig)
+    voxel_m: float = 0.5
+    map_voxel_m: float = 0.4
+    max_correspondence_m: float = 1.0
+    bootstrap_correspondence_m: float = 3.0
+    max_iterations: int = 30
+    local_map_keyframes: int = 20
+    map_every_keyframes: int = 2
+    inlier_distance_m: float = 0.5
+    odometry_sigmas: tuple[float, float] = (1e-3, 1e-2)
+    imu_noise: ImuNoiseModel = field(default_factory=ImuNoiseModel)
+    gravity: float = 9.81
+    loop_submap_half_width: int = 25
+    loop_fitness_max: float = 0.3
+    loop_correspondence_m: tuple[float, ...] = (5.0, 2.0, 1.0)
+    scan_context: sc.ScanContextConfig = field(default_factory=sc.ScanContextConfig)
+
+    def __post_init__(self) -> None:
+        positive = (
+            "voxel_m",
+            "map_voxel_m",
+            "max_correspondence_m",
+            "bootstrap_correspondence_m",
+            "inlier_distance_m",
+            "gravity",
+        )
+        for key in positive:
+            value = getattr(self, key)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"lio.{key}={value!r}: must be a positive number")
+        for key in ("max_iterations", "local_map_keyframes", "map_every_keyframes", "num_threads"):
+            if int(getattr(self, key)) < 1:
+                raise ConfigError(f"lio.{key}={getattr(self, key)!r}: must be >= 1")
+        if not 0 <= self.min_range_m < self.max_range_m:
+            raise ConfigError(
+                f"lio.min_range_m={self.min_range_m!r}, max_range_m={self.max_range_m!r}: need "
+                "0 <= min < max"
+            )
+
+
+@dataclass
+class SweepRecord:
+    """What the pipeline keeps of one sweep: its ``stamp``, the keyframe it hangs off
+    (``keyframe``: its own index for a keyframe) and its pose relative to that keyframe
+    (identity for a keyframe), the registration's quality and the step's wall time."""
+
+    stamp: float
+    keyframe: int
+    relative: FloatArray
+    inlier_ratio: float
+    fitness_m2: float
+    converged: bool
+    step_ms: float
+
+
+@dataclass
+class LoopRecord:
+    """An attempted loop: ``query`` and ``match`` keyframes, the retrieval that proposed it
+    (``source``), the verification's fitness and convergence, whether it was accepted and the
+    constraint (match-from-query relative pose, 4 × 4)."""
+
+    query: int
+    match: int
+    source: str
+    fitness_m2: float
+    converged: bool
+    accepted: bool
+    relative: FloatArray
+
+
+class LioSlam:
+    """The pipeline over one sequence's IMU (see the module docstring); call :meth:`step` with
+    each sweep in order, then read :meth:`trajectory`."""
+
+    def __init__(
+        self,
+        imu: ImuData | None,
+        config: LioConfig = LioConfig(),
+        decisions: Decisions | None = None,
+    ) -> None:
+        if config.use_imu and imu is None:
+            raise ConfigError("lio: use_imu=True needs IMU data")
+        self.cfg = config
+        self.imu = imu
+        self.hooks: Decisions = decisions or HeuristicDecisions()
+        self.log = DecisionLog()
+        self.engine = make_engine(config.engine, config.num_threads)
+        self.params = config.imu_noise.params(config.gravity)
+        self.graph = KeyframeGraph(use_imu=config.use_imu)
+        self.odometry_noise = pose_sigmas(*config.odometry_sigmas)
+        self.local_map = LocalMap(
+            config.local_map_keyframes, config.map_voxel_m, config.num_threads
+        )
+        self.scan_db = sc.ScanContextDatabase(config.scan_context)
+        self.sweeps: list[SweepRecord] = []
+        self.loops: list[LoopRecord] = []
+        self.retrieval_ms: list[float] = []
+        #: wall time per stage summed over the sweeps (predict, cloud: crop + features +
+        #: de-skew + voxels, register, graph, loops, local_map)
+        self.stage_ms: dict[str, float] = {}  # the radius search and Scan Context retrieval
+        # keyframes: sweep index, stamp, registration cloud (sensor frame), front-end pose
+        self.kf_sweep: list[int] = []
+        self.kf_stamp: list[float] = []
+        self.kf_clouds: list[FloatArray] = []
+        self.kf_poses: list[FloatArray] = []  # current estimates (graph), for the local map
+        self.kf_state: KeyframeState | None = None
+        self.pose: FloatArray | None = None  # last sweep's pose (world from sensor at its start)
+        self.prev_pose: FloatArray | None = None
+        self.mid: FloatArray | None = None  # last sweep's mid-sweep pose
+        self.prev_mid: FloatArray | None = None
+        self.prev_stamp = 0.0
+        self.last_attempt_stamp = -np.inf
+        self._loop_closed = False
+        self._pending: tuple[PointCloudScan, FloatArray, FloatArray] | None = None
+        self._bootstrap_motion: tuple[FloatArray, FloatArray] = (np.zeros(1), np.eye(4)[None])
+
+    # ----------------------------------------------------------------------------- prediction
+    def _knots(self, scan: PointCloudScan) -> FloatArray:
+        span = float(np.max(scan.times)) if scan.times is not None and len(scan) else 0.0
+        return np.linspace(0.0, max(span, 1e-3), 6)
+
+    def _imu_prediction(self, stamp: float, knots: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Poses at ``stamp + knots`` propagated from the last sweep's pose, with the velocity
+        there from the last keyframe's state; the velocity at ``stamp``."""
+        assert self.imu is not None and self.kf_state is not None and self.pose is not None
+        kf = self.kf_state
+        bias = kf.bias()
+        # velocity at the last sweep: the keyframe's state carried forward by the IMU
+        t_kf = self.kf_stamp[-1]
+        pim = preintegrate(self.params, self.imu, t_kf, self.prev_stamp, bias)
+        v_prev = pim.predict(kf.nav_state(), bias).velocity()
+        start = KeyframeState(self.pose, np.asarray(v_prev), kf.acc_bias, kf.gyro_bias)
+        poses, vels = predict_poses(
+            self.params, self.imu, start.nav_state(), self.prev_stamp, bias, stamp + knots
+        )
+        return poses, vels[0]
+
+    def _predict(self, scan: PointCloudScan) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The predicted pose at the sweep start, and the de-skew motion (knots, relative
+        poses)."""
+        knots = self._knots(scan)
+        if self.pose is None:  # first sweep: level from the accelerometer, at rest
+            rot = np.eye(3)
+            if self.imu is not None:
+                rot = gravity_aligned_rotation(self.imu, scan.stamp, scan.stamp + knots[-1])
+            pose0 = se3.make_pose(rot, np.zeros(3))
+            rel = np.repeat(np.eye(4)[None], len(knots), axis=0)
+            return pose0, knots, rel
+        if self.cfg.use_imu and self.kf_state is not None:
+            poses, _ = self._imu_prediction(scan.stamp, knots)
+            inv0 = se3.inverse(poses[0])
+            return poses[0], knots, np.einsum("ij,kjl->kil", inv0, poses)
+        # constant velocity from the last two sweeps (LiDAR only); with the IMU before its
+        # first state exists (the second sweep), at rest
+        # (the motion between the mid-sweep poses: the start poses carry the de-skew's error
+        # back into the velocity, which oscillates with period 2 — kiss-icp de-skews about the
+        # mid-sweep pose for the same reason)
+        delta = np.eye(4)
+        if self.prev_mid is not None and self.mid is not None and not self.cfg.use_imu:
+            delta = se3.between(self.prev_mid, self.mid)
+        rate = 1.0 / max(self.prev_stamp - self._stamp_before_prev, 1e-3)
+        guess = self.pose @ _scaled(delta, (scan.stamp - self.prev_stamp) * rate)
+        rel = np.array([_scaled(delta, t * rate) for t in knots])
+        return guess, knots, rel
+
+    _stamp_before_prev = 0.0
+
+    # ------------------------------------------------------------------------------ one sweep
+    def _clouds(
+        self, scan: PointCloudScan, knots: FloatArray, rel: FloatArray
+    ) -> tuple[PointCloudScan, FloatArray]:
+        lap = time.perf_counter()
+        r = np.linalg.norm(scan.points, axis=1)
+        scan = scan.select((r >= self.cfg.min_range_m) & (r <= self.cfg.max_range_m))
+        cloud = registration_cloud(scan, (knots, rel), self.cfg.features, self.cfg.voxel_m)
+        self._lap("cloud", lap)
+        return scan, cloud
+
+    def _lap(self, stage: str, since: float) -> float:
+        """Add the time since ``since`` to ``stage_ms[stage]``; the current time."""
+        now = time.perf_counter()
+        self.stage_ms[stage] = self.stage_ms.get(stage, 0.0) + 1e3 * (now - since)
+        return now
+
+    def _register(
+        self, source: FloatArray, guess: FloatArray, distance_m: float
+    ) -> tuple[FloatArray, float, float, bool, int]:
+        submap = self.local_map.submap
+        assert submap is not None
+        res = self.engine.align(source, submap, guess, distance_m, self.cfg.max_iterations)
+        world = source @ res.pose[:3, :3].T + res.pose[:3, 3]
+        _, dist = submap.nearest(world)
+        inl = dist <= self.cfg.inlier_distance_m
+        ratio = float(inl.mean()) if len(dist) else 0.0
+        fitness = float(np.mean(dist[inl] ** 2)) if inl.any() else float("inf")
+        return res.pose, ratio, fitness, bool(res.converged), int(res.iterations)
+
+    def step(self, scan: PointCloudScan) -> FloatArray:
+        """Process one sweep; returns its pose (4, 4, world from sensor at the sweep start)."""
+        start = time.perf_counter()
+        guess, knots, rel = self._predict(scan)
+        self._lap("predict", start)
+        kept, clouds = self._clouds(scan, knots, rel)
+        if self.pose is None:  # the first sweep is keyframe 0
+            self._first(scan.stamp, guess, clouds)
+            self._pending = (kept, knots, clouds)
+            self.sweeps.append(
+                SweepRecord(
+                    scan.stamp, 0, np.eye(4), 1.0, 0.0, True, 1e3 * (time.perf_counter() - start)
+                )
+            )
+            return guess
+        second = len(self.sweeps) == 1  # registered before any motion is known
+        dist = self.cfg.bootstrap_correspondence_m if second else self.cfg.max_correspondence_m
+        lap = time.perf_counter()
+        pose, ratio, fitness, conv, iters = self._register(clouds, guess, dist)
+        self._lap("register", lap)
+        if second:
+            pose, clouds, ratio, fitness, conv, iters = self._bootstrap(scan, pose)
+            knots, rel = self._bootstrap_motion
+        self._stamp_before_prev = self.prev_stamp
+        self.prev_pose, self.pose, self.prev_stamp = self.pose, pose, scan.stamp
+        self.prev_mid, self.mid = self.mid, pose @ _motion_at(knots, rel, 0.5 * knots[-1])
+        self._decide_keyframe(scan, pose, clouds, ratio, fitness, conv, iters, start)
+        assert self.pose is not None
+        return self.pose
+
+    def _first(self, stamp: float, pose: FloatArray, clouds: FloatArray) -> None:
+        self.pose, self.prev_stamp = pose, stamp
+        self._stamp_before_prev = stamp
+        self.kf_sweep.append(0)
+        self.kf_stamp.append(stamp)
+        self.kf_clouds.append(clouds)
+        self.kf_poses.append(pose)
+        self.scan_db.add(clouds)
+        self.local_map.rebuild(self.kf_clouds, np.array(self.kf_poses))
+        if not self.cfg.use_imu:
+            self.graph.add_first(KeyframeState(pose, np.zeros(3), np.zeros(3), np.zeros(3)))
+            self.kf_state = self.graph.state(0)
+
+    def _bootstrap(
+        self, scan: PointCloudScan, pose1: FloatArray
+    ) -> tuple[FloatArray, FloatArray, float, float, bool, int]:
+        """The second sweep, registered before any motion was known: the first motion from the
+        two sweeps' registration (with the IMU: the first velocity, the graph's first state);
+        both sweeps de-skewed again with it, the map rebuilt, the second registered again."""
+        assert self._pending is not None and self.pose is not None
+        first, knots0, _ = self._pending
+        pose0, t0 = self.kf_poses[0], self.kf_stamp[0]
+        dt = max(scan.stamp - t0, 1e-3)
+        if self.cfg.use_imu:
+            assert self.imu is not None
+            v0 = (pose1[:3, 3] - pose0[:3, 3]) / dt
+            self.graph.add_first(KeyframeState(pose0, v0, np.zeros(3), np.zeros(3)))
+            self.kf_state = self.graph.state(0)
+            poses, _ = predict_poses(
+                self.params,
+                self.imu,
+                self.kf_state.nav_state(),
+                t0,
+                self.kf_state.bias(),
+                t0 + knots0,
+            )
+            rel0 = np.einsum("ij,kjl->kil", se3.inverse(poses[0]), poses)
+        else:
+            delta = se3.between(pose0, pose1)
+            rel0 = np.array([_scaled(delta, t / dt) for t in knots0])
+        _, clouds0 = self._clouds(first, knots0, rel0)
+        self.kf_clouds[0] = clouds0
+        self.scan_db = sc.ScanContextDatabase(self.cfg.scan_context)
+        self.scan_db.add(clouds0)
+        self.local_map.rebuild(self.kf_clouds, np.array(self.kf_poses))
+        self.prev_pose, self.pose = pose0, pose1  # the motion the prediction extrapolates
+        self.prev_mid, self.mid = pose0, pose1
+        self._stamp_before_prev, self.prev_stamp = t0, scan.stamp
+        _, knots, rel = self._predict(scan)
+        self.prev_pose, self.pose, self.prev_stamp = None, pose0, t0
+        self.mid = pose0 @ _motion_at(knots0, rel0, 0.5 * knots0[-1])
+        _, clouds = self._clouds(scan, knots, rel)
+        pose, ratio, fitness, conv, iters = self._register(
+            clouds, pose1, self.cfg.max_correspondence_m
+        )
+        self._pending = None
+        self._bootstrap_motion = (knots, rel)
+        return pose, clouds, ratio, fitness, conv, iters
+
+    # ---------------------------------------------------------------------------- keyframes
+    def _decide_keyframe(
+        self,
+        scan: PointCloudScan,
+        pose: FloatArray,
+        clouds: FloatArray,
+        ratio: float,
+        fitness: float,
+        conv: bool,
+        iters: int,
+        start: float,
+    ) -> None:
+        hook_start = time.perf_counter()
+        k_prev = len(self.kf_sweep) - 1
+        anchor = self.kf_poses[k_prev]
+        delta = se3.between(anchor, pose)
+        dt = scan.stamp - self.kf_stamp[k_prev]
+        speed = (
+            float(np.linalg.norm(se3.between(self.prev_pose, pose)[:3, 3]))
+            / max(scan.stamp - self._stamp_before_prev, 1e-3)
+            if self.prev_pose is not None
+            else 0.0
+        )
+        candidate = KeyframeCandidate(
+            sweep=len(self.sweeps),
+            stamp=scan.stamp,
+            delta_translation_m=float(np.linalg.norm(delta[:3, 3])),
+            delta_rotation_rad=se3.rotation_error_rad(np.eye(4), delta),
+            time_since_keyframe_s=dt,
+            speed_mps=speed,
+            inlier_ratio=ratio,
+            fitness_m2=fitness,
+            converged=conv,
+            iterations=iters,
+            n_keyframes=self.graph.n_keyframes,
+            n_factors=self.graph.n_factors,
+            last_optimisation_ms=self.graph.last_update_ms,
+            loop_attempts=len(self.loops),
+        )
+        if not self.log.keyframe(self.hooks, candidate, hook_start):
+            self.sweeps.append(
+                SweepRecord(
+                    scan.stamp,
+                    k_prev,
+                    delta,
+                    ratio,
+                    fitness,
+                    conv,
+                    1e3 * (time.perf_counter() - start),
+                )
+            )
+            return
+        lap = time.perf_counter()
+        k = self._add_keyframe(scan.stamp, pose, delta, clouds)
+        lap = self._lap("graph", lap)
+        if self.cfg.use_imu and self.cfg.loops:
+            self._detect_loop(k, scan.stamp, clouds)
+            lap = self._lap("loops", lap)
+        self.pose = self.kf_poses[k]
+        if k % self.cfg.map_every_keyframes == 0 or self._loop_closed:
+            self.local_map.rebuild(self.kf_clouds, np.array(self.kf_poses))
+            self._loop_closed = False
+        self._lap("local_map", lap)
+        self.sweeps.append(
+            SweepRecord(
+                scan.stamp, k, np.eye(4), ratio, fitness, conv, 1e3 * (time.perf_counter() - start)
+            )
+        )
+
+    def _add_keyframe(
+        self, stamp: float, pose: FloatArray, odometry: FloatArray, clouds: FloatArray
+    ) -> int:
+        pim = None
+        guess = KeyframeState(pose, np.zeros(3), np.zeros(3), np.zeros(3))
+        if self.cfg.use_imu:
+            assert self.kf_state is not None and self.imu is not None
+            pim = preintegrate(
+                self.params, self.imu, self.kf_stamp[-1], stamp, self.kf_state.bias()
+            )
+            nav = pim.predict(self.kf_state.nav_state(), self.kf_state.bias())
+            guess = KeyframeState(
+                pose, np.asarray(nav.velocity()), self.kf_state.acc_bias, self.kf_state.gyro_bias
+            )
+        k = self.graph.add_keyframe(guess, odometry, self.odometry_noise, pim)
+        self.kf_sweep.append(len(self.sweeps))
+        self.kf_stamp.append(stamp)
+        self.kf_clouds.append(clouds)
+        self.scan_db.add(clouds)
+        self.kf_state = self.graph.state(k)
+        self.kf_poses.append(self.kf_state.pose)
+        self.kf_poses[k - 1] = self.graph.state(k - 1).pose
+        return k
+
+    # -------------------------------------------------------------------------------- loops
+    def _detect_loop(self, k: int, stamp: float, clouds: FloatArray) -> None:
+        retrieval_start = time.perf_counter()
+        cfg = self.cfg
+        positions = np.array([p[:3, 3] for p in self.kf_poses])
+        gaps = stamp - np.array(self.kf_stamp)
+        old = gaps >= 0.0
+        old[k] = False
+        dist = np.linalg.norm(positions - positions[k], axis=1)
+        heuristic = self.hooks if isinstance(self.hooks, HeuristicDecisions) else None
+        min_gap = heuristic.min_time_gap_s if heuristic else HeuristicDecisions.min_time_gap_s
+        eligible = old & (gaps >= min_gap)
+        r_idx = int(np.argmin(np.where(eligible, dist, np.inf))) if eligible.any() else -1
+        ret = self.scan_db.query(self.scan_db.descriptors[k], eligible)
+        hook_start = time.perf_counter()
+        self.retrieval_ms.append(1e3 * (hook_start - retrieval_start))
+        candidate = LoopCandidate(
+            keyframe=k,
+            sweep=len(self.sweeps),
+            stamp=stamp,
+            radius_index=r_idx,
+            radius_distance_m=float(dist[r_idx]) if r_idx >= 0 else float("inf"),
+            radius_time_gap_s=float(gaps[r_idx]) if r_idx >= 0 else 0.0,
+            sc_index=ret.index,
+            sc_distance=ret.distance,
+            sc_yaw_rad=ret.yaw,
+            sc_time_gap_s=float(gaps[ret.index]) if ret.index >= 0 else 0.0,
+            sc_distance_m=float(dist[ret.index]) if ret.index >= 0 else float("inf"),
+            time_since_attempt_s=stamp - self.last_attempt_stamp,
+            n_keyframes=self.graph.n_keyframes,
+            n_factors=self.graph.n_factors,
+            loop_attempts=len(self.loops),
+            loops_accepted=sum(lp.accepted for lp in self.loops),
+        )
+        choice = self.log.loop(self.hooks, candidate, hook_start)
+        if choice == "none":
+            return
+        self.last_attempt_stamp = stamp
+        match = r_idx if choice == "radius" else ret.index
+        guess = self.kf_poses[k].copy()
+        if choice == "scan_context":  # the match's place, turned by the retrieved yaw
+            guess = self.kf_poses[match] @ se3.make_pose(_rz(ret.yaw), np.zeros(3))
+        target = submap_of(
+            self.kf_clouds,
+            np.array(self.kf_poses),
+            match,
+            cfg.loop_submap_half_width,
+            cfg.map_voxel_m,
+            cfg.num_threads,
+        )
+        pose, fitness, converged = self._verify(clouds, target, guess)
+        accepted = converged and fitness <= cfg.loop_fitness_max
+        relative = se3.between(self.kf_poses[match], pose)
+        self.loops.append(LoopRecord(k, match, choice, fitness, converged, accepted, relative))
+        self.log.verified(
+            loop_match=match,
+            loop_fitness_m2=fitness,
+            loop_converged=int(converged),
+            loop_accepted=int(accepted),
+        )
+        if accepted:
+            self.graph.add_loop(match, k, relative, fitness)
+            self.kf_poses = list(self.graph.poses())
+            self.kf_state = self.graph.state(k)
+            self._loop_closed = True
+
+    def _verify(
+        self, source: FloatArray, target: Submap, guess: FloatArray
+    ) -> tuple[FloatArray, float, bool]:
+        """Coarse-to-fine registration of a keyframe to a loop submap; PCL's fitness score (mean
+        squared distance of every source point to its nearest target point, as LIO-SAM's
+        ``getFitnessScore``) and the last stage's convergence."""
+        pose, converged = guess, False
+        for d in self.cfg.loop_correspondence_m:
+            res = self.engine.align(source, target, pose, d, 2 * self.cfg.max_iterations)
+            pose, converged = res.pose, bool(res.converged)
+        _, dist = target.nearest(source @ pose[:3, :3].T + pose[:3, 3])
+        return pose, float(np.mean(dist**2)) if len(dist) else float("inf"), converged
+
+    # ------------------------------------------------------------------------------- output
+    def trajectory(self) -> tuple[FloatArray, FloatArray]:
+        """Stamps (K,) and poses (K, 4, 4) of every sweep: each keyframe at its optimised pose,
+        each other sweep at its keyframe's optimised pose composed with its odometry."""
+        kf = self.graph.poses() if self.graph.n_keyframes else np.array(self.kf_poses)
+        poses = np.array([kf[s.keyframe] @ s.relative for s in self.sweeps])
+        return np.array([s.stamp for s in self.sweeps]), poses
+
+    def keyframe_table(self) -> list[dict[str, Any]]:
+        """One dict per keyframe: index, sweep, stamp, optimised pose and (with the IMU)
+        velocity and biases."""
+        rows = []
+        for k in range(self.graph.n_keyframes):
+            st = self.graph.state(k)
+            x, y, z = st.pose[:3, 3]
+            q = _quat_xyzw(st.pose)
+            rows.append(
+                {
+                    "keyframe": k,
+                    "sweep": self.kf_sweep[k],
+                    "stamp": self.kf_stamp[k],
+                    "x": x,
+                    "y": y,
+                    "z": z,
+                    "qx": q[0],
+                    "qy": q[1],
+                    "qz": q[2],
+                    "qw": q[3],
+                    "vx": st.velocity[0],
+                    "vy": st.velocity[1],
+                    "vz": st.velocity[2],
+                    "ba_x": st.acc_bias[0],
+                    "ba_y": st.acc_bias[1],
+                    "ba_z": st.acc_bias[2],
+                    "bg_x": st.gyro_bias[0],
+                    "bg_y": st.gyro_bias[1],
+                    "bg_z": st.gyro_bias[2],
+                }
+            )
+        return rows
+
+    def map_points(self, voxel_m: float = 0.4) -> FloatArray:
+        """The map: every keyframe's registration cloud at its optimised pose, voxelised."""
+        poses = self.graph.poses()
+        world = [c @ p[:3, :3].T + p[:3, 3] for c, p in zip(self.kf_clouds, poses, strict=True)]
+        return voxel_downsample(np.concatenate(world), voxel_m) if world else np.zeros((0, 3))
+
+
+def _rz(yaw: float) -> FloatArray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _motion_at(knots: FloatArray, relative: FloatArray, t: float) -> FloatArray:
+    """The de-skew motion (knots, relative poses) interpolated at time ``t``."""
+    from adaptive_slam.lio.frontend import deskew
+
+    frame = np.vstack([np.zeros(3), np.eye(3)])  # origin and the axes' tips
+    moved = deskew(frame, np.full(4, t), knots, relative)
+    return se3.make_pose((moved[1:] - moved[0]).T, moved[0])
+
+
+def _scaled(delta: FloatArray, fraction: float) -> FloatArray:
+    """``fraction`` of a relative motion: the rotation vector and the translation scaled (the
+    constant-velocity model kiss-icp de-skews with)."""
+    from scipy.spatial.transform import Rotation
+
+    rotvec = Rotation.from_matrix(delta[:3, :3]).as_rotvec()
+    return se3.make_pose(
+        Rotation.from_rotvec(fraction * rotvec).as_matrix(), fraction * delta[:3, 3]
+    )
+
+
+def _quat_xyzw(pose: FloatArray) -> FloatArray:
+    from scipy.spatial.transform import Rotation
+
+    out: FloatArray = Rotation.from_matrix(pose[:3, :3]).as_quat()
+    return out
+
+
+def run(
+    source: LioSource, config: LioConfig = LioConfig(), decisions: Decisions | None = None
+) -> LioSlam:
+    """The pipeline over every sweep of ``source``; its wall time is in the sweep records."""
+    slam = LioSlam(source.imu if config.use_imu else None, config, decisions)
+    for i in range(len(source.stamps)):
+        slam.step(source.scan(i))
+    return slam
