@@ -6,6 +6,9 @@ Factors: priors on the first keyframe's pose, velocity and bias; a ``CombinedImu
 LiDAR-odometry ``BetweenFactorPose3`` between consecutive keyframes; loop-closure
 ``BetweenFactorPose3`` between any two. iSAM2 relinearises as LIO-SAM's (relinearizeThreshold
 0.1, relinearizeSkip 1), and after a loop factor runs extra update iterations as LIO-SAM does.
+It factorises with QR where LIO-SAM keeps GTSAM's default Cholesky: with the IMU factors in the
+same graph (LIO-SAM keeps them in a separate one) and the tight odometry factors, Cholesky
+declared the system indeterminate at velocity 137 of simulated drive 04; QR does not.
 """
 
 from __future__ import annotations
@@ -61,10 +64,12 @@ class KeyframeGraph:
         prior_velocity_sigma: float = 1.0,
         prior_acc_bias_sigma: float = 0.05,
         prior_gyro_bias_sigma: float = 5e-3,
+        factorization: str = "QR",
     ) -> None:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(relinearize_threshold)
         params.relinearizeSkip = relinearize_skip
+        params.setFactorization(factorization)
         self.isam = gtsam.ISAM2(params)
         self.use_imu = use_imu
         self.prior_pose = pose_sigmas(*prior_pose_sigmas)
