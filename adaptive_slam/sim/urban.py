@@ -3,10 +3,12 @@
 ``UrbanWorld.build(positions, seed)`` lays streets along the path of the sensor positions (N, 3)
 (e.g. a KITTI ground truth in the LiDAR frame): the path is cut into stretches of 40–120 m and
 each side of a stretch is, at random, a row of **buildings** set back 8–14 m from the path (boxes
-8–30 m long, 8–16 m deep, 6–22 m high, with gaps), a **wall** (1.2–3 m high, 6–9 m off), a row of
-**trees** (trunk and crown, 5.5–8 m off, as in a park) or **open** (nothing: the degenerate
-stretches a LiDAR odometry has to survive). Parked **cars** line the kerbs (3.2–4.2 m off) of
-built-up stretches and **poles** (street lights, signs) stand every 20–40 m. Nothing is placed
+8–30 m long, 8–16 m deep, 6–22 m high, facades ±1.5 m out of line, with gaps and 0–3 porches /
+bays / shop fronts each), a **wall** (1.2–3 m high, 6–9 m off), a row of **trees** (trunk and
+crown, 5.5–8 m off, as in a park) or **open** (nothing: the degenerate stretches a LiDAR odometry
+has to survive). Built-up stretches also get parked **cars** along the kerbs (3.2–4.2 m off) and
+sidewalk **furniture** (street trees, bins, benches, shelters, 5–6.5 m off), and **poles** (street
+lights, signs) stand every 15–30 m. Nothing is placed
 closer to any point of the whole path than its class's clearance, so the driven path — including
 where it crosses itself at junctions and revisits — stays free. The **ground** is a height field
 that follows the path: ``sensor_height_m`` below the nearby path heights (inverse-distance
@@ -52,7 +54,8 @@ class UrbanConfig:
     building_height_m: tuple[float, float] = (6.0, 22.0)
     building_gap_m: tuple[float, float] = (0.5, 10.0)
     car_probability: float = 0.6
-    pole_spacing_m: tuple[float, float] = (20.0, 40.0)
+    pole_spacing_m: tuple[float, float] = (15.0, 30.0)
+    street_tree_probability: float = 0.5
     ground_resolution_m: float = 2.0
     ground_margin_m: float = 110.0
     ground_roughness_m: float = 0.01
@@ -70,7 +73,15 @@ class UrbanConfig:
 
 
 #: Per class: the clearance [m] every footprint point keeps from the path.
-_CLEARANCE_M = {"building": 6.0, "wall": 4.5, "tree": 3.5, "car": 2.3, "pole": 2.5}
+_CLEARANCE_M = {
+    "building": 6.0,
+    "facade": 4.5,
+    "wall": 4.5,
+    "tree": 3.5,
+    "car": 2.3,
+    "pole": 2.5,
+    "furniture": 3.0,
+}
 
 
 @dataclass
@@ -199,7 +210,9 @@ class UrbanWorld:
             return float(_ground_height(path, cfg, np.asarray(xy).reshape(1, 2))[0])
 
         boxes, cylinders, spheres = _Objects(), _Objects(), _Objects()
-        counts = dict.fromkeys(("building", "wall", "tree", "car", "pole"), 0)
+        counts = dict.fromkeys(
+            ("building", "facade", "wall", "tree", "car", "pole", "furniture"), 0
+        )
         weights = np.asarray(cfg.kind_weights) / np.sum(cfg.kind_weights)
 
         def uni(bounds: tuple[float, float]) -> float:
@@ -215,6 +228,21 @@ class UrbanWorld:
                 boxes.add([ln, wd, ht + 1.0], heading, [centre[0], centre[1], z0 - 1.0])
                 counts[cls_] += 1
 
+        def place_tree(s: float, side: float, off: float) -> None:
+            xy, _, normal, _ = path.at(s)
+            centre = xy + side * off * normal
+            crown = uni((1.5, 3.0))
+            if path.clear(centre[None] + crown * _RING, _CLEARANCE_M["tree"]):
+                z0 = ground_z(centre)
+                trunk = uni((2.0, 4.0))
+                cylinders.add([0.2, 0.2, trunk + 0.5], 0.0, [centre[0], centre[1], z0 - 0.5])
+                spheres.add(
+                    [crown, crown, crown * uni((0.8, 1.3))],
+                    0.0,
+                    [centre[0], centre[1], z0 + trunk + crown * 0.8],
+                )
+                counts["tree"] += 1
+
         start = 0.0
         while start < path.length_m:
             end = min(path.length_m, start + uni(cfg.stretch_m))
@@ -226,7 +254,21 @@ class UrbanWorld:
                     while s < end:
                         ln, dp = uni(cfg.building_length_m), uni(cfg.building_depth_m)
                         ht = uni(cfg.building_height_m)
-                        place_box("building", s + 0.5 * ln, side, setback + 0.5 * dp, ln, dp, ht)
+                        off = setback + uni((-1.5, 1.5))  # facades do not line up exactly
+                        place_box("building", s + 0.5 * ln, side, off + 0.5 * dp, ln, dp, ht)
+                        # facade relief: porches, bay windows, stairs, shop fronts
+                        for _ in range(int(rng.integers(0, 4))):
+                            w, d = uni((1.0, 4.0)), uni((0.4, 1.5))
+                            u = s + uni((0.5 * w, max(0.5 * w, ln - 0.5 * w)))
+                            place_box(
+                                "facade",
+                                u,
+                                side,
+                                off - 0.5 * d + 0.05,
+                                w,
+                                d,
+                                uni((2.5, min(ht, 8.0))),
+                            )
                         s += ln + uni(cfg.building_gap_m)
                 elif kind == "wall":
                     off, ht = uni((6.0, 9.0)), uni((1.2, 3.0))
@@ -235,23 +277,21 @@ class UrbanWorld:
                         s += 5.0
                 elif kind == "trees":
                     while s < end:
-                        off = uni((5.5, 8.0))
-                        xy, _, normal, _ = path.at(s)
-                        centre = xy + side * off * normal
-                        crown = uni((1.5, 3.0))
-                        if path.clear(centre[None] + crown * _RING, _CLEARANCE_M["tree"]):
-                            z0 = ground_z(centre)
-                            trunk = uni((2.0, 4.0))
-                            cylinders.add(
-                                [0.2, 0.2, trunk + 0.5], 0.0, [centre[0], centre[1], z0 - 0.5]
-                            )
-                            spheres.add(
-                                [crown, crown, crown * uni((0.8, 1.3))],
-                                0.0,
-                                [centre[0], centre[1], z0 + trunk + crown * 0.8],
-                            )
-                            counts["tree"] += 1
+                        place_tree(s, side, uni((5.5, 8.0)))
                         s += uni((6.0, 14.0))
+                if kind in ("buildings", "wall"):
+                    # the sidewalk: street trees, bins, benches, bus shelters, bollards
+                    trees = rng.random() < cfg.street_tree_probability
+                    s = start + uni((0.0, 8.0))
+                    while s < end:
+                        if trees and rng.random() < 0.6:
+                            place_tree(s, side, uni((5.2, 6.5)))
+                        else:
+                            ln, wd = uni((0.4, 3.0)), uni((0.4, 1.5))
+                            place_box(
+                                "furniture", s, side, uni((5.0, 6.5)), ln, wd, uni((0.6, 2.5))
+                            )
+                        s += uni((6.0, 18.0))
                 if kind in ("buildings", "wall") and rng.random() < cfg.car_probability:
                     s = start + uni((0.0, 6.0))
                     while s < end:
