@@ -87,7 +87,7 @@ def sweep_fraction(points: NDArray[np.floating[Any]]) -> FloatArray:
 
     The sweep starts behind the sensor (azimuth ±180°) and turns clockwise seen from above (left,
     forward, right), as ``LidarModel`` fires its columns: fraction ``((π − atan2(y, x)) mod 2π) /
-    2π``. (kiss-icp's KITTI loader uses the same formula, ``0.5 (−atan2(y, x) / π + 1)``.)
+    2π``. (kiss-icp's KITTI raw loader uses the same formula, ``0.5 (−atan2(y, x) / π + 1)``.)
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     az = np.arctan2(p[:, 1], p[:, 0])
