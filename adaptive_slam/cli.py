@@ -83,6 +83,7 @@ def load_log(
     seed: int = 0,
     scan_topic: str = "/scan",
     odom_topic: str = "/odom",
+    interpolate_odometry: bool = True,
 ) -> Any:
     """Read a scan log: a path (CARMEN, RPLIDAR CSV or folder, ROS 2 bag with its topics
     ``scan_topic`` and ``odom_topic``, empty: none) or ``sim:hallway`` / ``sim:room``."""
@@ -99,7 +100,13 @@ def load_log(
             )
         run = simulate_run(worlds[name](seed), seed=seed)
         return ScanLog(scans=run.scans, path=Path(spec))
-    return read_scan_log(spec, lenient=lenient, scan_topic=scan_topic, odom_topic=odom_topic)
+    return read_scan_log(
+        spec,
+        lenient=lenient,
+        scan_topic=scan_topic,
+        odom_topic=odom_topic,
+        interpolate_odometry=interpolate_odometry,
+    )
 
 
 def load_reference(spec: str, scan_log: Any) -> Any:
@@ -132,6 +139,7 @@ def _log_and_reference(cfg: Any) -> tuple[Any, Any]:
         seed=cfg.seed,
         scan_topic=cfg.scan_topic,
         odom_topic=cfg.odom_topic,
+        interpolate_odometry=cfg.interpolate_odometry,
     )
     reference = load_reference(cfg.reference, scan_log) if cfg.reference else None
     return scan_log, reference

@@ -11,6 +11,8 @@ relations_time_tolerance_s: 0.001 # a relation's end matches the scan nearest in
 lenient: false          # skip and count malformed log lines instead of stopping
 scan_topic: /scan       # a ROS 2 bag's sensor_msgs/msg/LaserScan topic
 odom_topic: /odom       # a ROS 2 bag's nav_msgs/msg/Odometry topic ("" for none)
+interpolate_odometry: true  # a CARMEN log's ODOM stream at each scan's timestamp (false: the
+                        # laser line's own odometry fields, the last reading before the scan)
 view: false             # live matplotlib window
 snapshot_every: 0       # >0: headless PNG snapshots every N scans under OUT/snapshots
 progress: true
@@ -111,6 +113,13 @@ slam:
     loop_sigma_theta_rad: 0.01
     loop_cauchy_k: 3.0
     relinearize_skip: 1
+    wheel_factors: false         # with use_odometry: a wheel-odometry edge between keyframes ...
+    wheel_sigma_xy_m: 0.01       # ... σ_xy = this + wheel_sigma_xy_per_m × distance
+    wheel_sigma_xy_per_m: 0.05
+    wheel_sigma_theta_rad: 0.005 # ... σ_θ = this + per_rad × |turn| + per_m × distance
+    wheel_sigma_theta_per_rad: 0.1
+    wheel_sigma_theta_per_m: 0.02
+    wheel_slip_sigmas: 4.0       # ... left out (a wheel slip) beyond this Mahalanobis distance
   grid:                    # map.pgm + map.yaml (ROS map_server / Nav2), from every keyframe's beams
     resolution_m: 0.05     # cell size
     p_hit: 0.7             # log-odds update of a beam's end cell (OctoMap's sensor model) ...

@@ -37,12 +37,15 @@ def read_scan_log(
     lenient: bool = False,
     scan_topic: str = "/scan",
     odom_topic: str | None = "/odom",
+    interpolate_odometry: bool = True,
 ) -> ScanLog:
     """Read a 2D laser log, choosing the reader from the path (see the module docstring).
 
     ``lenient`` is passed on: malformed lines are skipped and counted instead of raising
     ``InputFormatError``. The suffix test is case-insensitive. ``scan_topic`` and
     ``odom_topic`` pick a ROS 2 bag's topics (``odom_topic`` empty: no odometry).
+    ``interpolate_odometry``: a CARMEN log's odometry from its ODOM stream at each scan's
+    timestamp (``False``: the laser lines' own odometry fields; see :func:`read_carmen`).
     """
     path = Path(path)
     if is_ros2_bag(path):
@@ -51,7 +54,7 @@ def read_scan_log(
         return read_rplidar_folder(path, lenient=lenient)
     if path.suffix.lower() == ".csv":
         return read_rplidar_csv(path, lenient=lenient)
-    return read_carmen(path, lenient=lenient)
+    return read_carmen(path, lenient=lenient, interpolate_odometry=interpolate_odometry)
 
 
 # 3D LiDAR folders (KITTI-style .bin sequences, PCD/PLY folders)

@@ -19,8 +19,18 @@ Laser messages read (one message a line, fields separated by white space):
 * ``RAWLASER1`` … ``RAWLASER4``: ``RAWLASER1 laser_type start_angle fov angular_res max_range
   accuracy remission_mode n r_1..r_n k rem_1..rem_k timestamp host logger_timestamp`` (no pose).
 
-Remissions are read for validation but not kept (they are not a quality measure). Every other
-line (``ODOM``, ``PARAM``, ``NEFF``, ``SYNC``, ``TRUEPOS``, ``#`` comments, blank lines) is
+Remissions are read for validation but not kept (they are not a quality measure).
+
+``ODOM x y theta tv rv accel timestamp host logger_timestamp`` lines are the wheel-odometry
+stream. With ``interpolate_odometry`` (the default) each scan's odometry is that stream
+interpolated at the scan's own timestamp, between the last ODOM reading before the scan and the
+first after it in file order (x, y linearly, θ the shorter way round), as the field does it: the
+pose fields of a laser line hold the last reading *before* the scan, up to one odometry period
+stale. Nothing is reordered: a log's messages stay in file order, and where a scan's timestamp
+does not lie between those two readings' (Intel's raw log stamps 631 scans earlier than the scan
+before them, and some readings late), the scan keeps the odometry of its own line;
+:class:`ScanLog` counts the scans and readings out of time order and the scans interpolated.
+Every other line (``PARAM``, ``NEFF``, ``SYNC``, ``TRUEPOS``, ``#`` comments, blank lines) is
 ignored. Ranges are in metres, angles in radians, counter-clockwise, 0 = the laser's x axis.
 """
 
@@ -260,8 +270,50 @@ _PARSERS: dict[str, Callable[[list[str]], _Parsed]] = {
 }
 
 
+def _parse_odom(parts: list[str]) -> tuple[float, float, float, float]:
+    """``ODOM x y theta tv rv accel timestamp host logger_timestamp``: (timestamp, x, y, θ)."""
+    if len(parts) < 8:
+        raise _Malformed(f"{len(parts) - 1} fields, expected 9 (ODOM {_ODOM_FORMAT})")
+    values = _floats(parts[1:8], "pose, velocity or timestamp")
+    _require_finite(values, "pose, velocity or timestamp")
+    return float(values[6]), float(values[0]), float(values[1]), float(values[2])
+
+
+_ODOM_FORMAT = "x y theta tv rv accel timestamp host logger_timestamp"
+
+
+def _interpolate_odometry(
+    scans: list[LaserScan], odom: list[tuple[float, float, float, float]], before: list[int]
+) -> int:
+    """Set each scan's odometry to the ODOM stream at its timestamp (``before[k]``: how many
+    readings precede scan k in the file); returns how many scans were interpolated."""
+    n = 0
+    for scan, k in zip(scans, before, strict=True):
+        if k == 0 or k >= len(odom):
+            continue
+        (t0, *p0), (t1, *p1) = odom[k - 1], odom[k]
+        t = scan.timestamp
+        if not (t0 <= t <= t1) or t1 <= t0:
+            continue  # out of time order: the scan keeps its own line's odometry
+        f = (t - t0) / (t1 - t0)
+        dth = math.remainder(p1[2] - p0[2], 2 * math.pi)
+        theta = math.remainder(p0[2] + f * dth, 2 * math.pi)
+        scan.odometry = np.array([p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1]), theta])
+        n += 1
+    return n
+
+
+def _out_of_order(times: list[float]) -> int:
+    """How many stamps are earlier than the one before them."""
+    return int(np.count_nonzero(np.diff(np.asarray(times, dtype=float)) < 0)) if times else 0
+
+
 def read_carmen(
-    path: str | Path, *, lenient: bool = False, max_range_m: float | None = None
+    path: str | Path,
+    *,
+    lenient: bool = False,
+    max_range_m: float | None = None,
+    interpolate_odometry: bool = True,
 ) -> ScanLog:
     """Read the laser scans of a CARMEN log (plain text or gzip, detected by its magic bytes).
 
@@ -272,8 +324,10 @@ def read_carmen(
     FLASER/RLASER scans (see the module docstring for the default); ROBOTLASER1/RAWLASER scans use
     their own ``max_range`` field. NaN or infinite ranges are kept and counted in
     ``n_invalid_beams``. A malformed laser line raises ``InputFormatError`` naming the file and
-    1-based line, or with ``lenient=True`` is skipped and counted in ``n_malformed_lines``. A
-    missing file or one without any laser message also raises ``InputFormatError``.
+    1-based line, or with ``lenient=True`` is skipped and counted in ``n_malformed_lines`` (an
+    ``ODOM`` line too). A missing file or one without any laser message also raises
+    ``InputFormatError``. ``interpolate_odometry``: each scan's odometry from the ODOM stream at
+    its timestamp (see the module docstring); ``False``: the laser line's own odometry fields.
     """
     path = Path(path)
     if max_range_m is not None and not (math.isfinite(max_range_m) and max_range_m > 0):
@@ -289,6 +343,8 @@ def read_carmen(
     n_invalid = 0
     n_laser_lines = 0
     lineno = 0
+    odom: list[tuple[float, float, float, float]] = []
+    odom_before: list[int] = []  # per scan: ODOM readings before it in the file
     try:
         with open_text(path) as handle:
             for lineno, line in enumerate(handle, start=1):
@@ -297,6 +353,16 @@ def read_carmen(
                     continue
                 kind = parts[0]
                 parser = _PARSERS.get(kind)
+                if kind == "ODOM":
+                    try:
+                        odom.append(_parse_odom(parts))
+                    except _Malformed as exc:
+                        if not lenient:
+                            raise InputFormatError(
+                                path, lineno, f"malformed ODOM line: {exc}"
+                            ) from None
+                        n_malformed += 1
+                    continue
                 if parser is None:
                     if kind == "PARAM" and len(parts) > 1 and parts[1] in _MAX_RANGE_PARAMS:
                         value = _param_value(parts)
@@ -342,6 +408,7 @@ def read_carmen(
                         source=f"{path}:{lineno}",
                     )
                 )
+                odom_before.append(len(odom))
     except (OSError, EOFError, zlib.error) as exc:
         raise InputFormatError(path, lineno + 1, f"cannot read the file ({exc})") from None
 
@@ -351,7 +418,17 @@ def read_carmen(
         raise InputFormatError(
             path, None, f"no valid laser scans: all {n_laser_lines} laser lines are malformed"
         )
-    return ScanLog(scans=scans, path=path, n_malformed_lines=n_malformed, n_invalid_beams=n_invalid)
+    n_interpolated = _interpolate_odometry(scans, odom, odom_before) if interpolate_odometry else 0
+    return ScanLog(
+        scans=scans,
+        path=path,
+        n_malformed_lines=n_malformed,
+        n_invalid_beams=n_invalid,
+        n_scans_out_of_order=_out_of_order([scan.timestamp for scan in scans]),
+        n_odometry_readings=len(odom),
+        n_odometry_out_of_order=_out_of_order([t for t, *_ in odom]),
+        n_odometry_interpolated=n_interpolated,
+    )
 
 
 def _param_value(parts: list[str]) -> float | None:

@@ -20,12 +20,21 @@ class ScanLog:
     ``n_malformed_lines`` counts laser lines (or CSV rows) skipped in lenient mode (always 0 in
     strict mode, where they raise). ``n_invalid_beams`` counts NaN or infinite ranges over all
     scans; they are kept in ``LaserScan.ranges`` unchanged for the SLAM's range filter to drop.
+    ``n_scans_out_of_order`` counts scans stamped earlier than the scan before them (kept in
+    file order, never reordered); a CARMEN log's odometry stream (ODOM lines) adds
+    ``n_odometry_readings``, those stamped earlier than the reading before them
+    (``n_odometry_out_of_order``) and the scans whose odometry was interpolated at their own
+    timestamp (``n_odometry_interpolated``).
     """
 
     scans: list[LaserScan]
     path: Path
     n_malformed_lines: int = 0
     n_invalid_beams: int = 0
+    n_scans_out_of_order: int = 0
+    n_odometry_readings: int = 0
+    n_odometry_out_of_order: int = 0
+    n_odometry_interpolated: int = 0
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)

@@ -302,6 +302,7 @@ class Slam2DCommandConfig:
     lenient: bool = False
     scan_topic: str = "/scan"
     odom_topic: str = "/odom"
+    interpolate_odometry: bool = True
     view: bool = False
     snapshot_every: int = 0
     progress: bool = True

@@ -27,12 +27,14 @@ FloatArray = NDArray[np.float64]
 
 @dataclass
 class Keyframe:
-    """A scan kept for the map: its filtered points (K, 2) in its own sensor frame, and (made
-    on first use, by the free-space test only) their range image ``view``."""
+    """A scan kept for the map: its filtered points (K, 2) in its own sensor frame, its wheel
+    odometry reading (``None`` without), and (made on first use, by the free-space test only)
+    their range image ``view``."""
 
     points: FloatArray
     scan_index: int
     timestamp: float
+    odometry: FloatArray | None = None
 
     @cached_property
     def view(self) -> RangeView:
@@ -78,7 +80,8 @@ class KeyframeMap:
     ) -> int:
         """A new keyframe at ``pose`` and its graph node (``odometry`` from the last one, with the
         translation information ``shape``); returns its id."""
-        self.keyframes.append(Keyframe(points, scan.index, scan.timestamp))
+        odom = None if scan.odometry is None else np.asarray(scan.odometry, dtype=float).copy()
+        self.keyframes.append(Keyframe(points, scan.index, scan.timestamp, odom))
         kf = self.graph.add_node(pose, odometry, shape)
         self.track.append((scan.timestamp, kf, np.zeros(3)))
         return kf

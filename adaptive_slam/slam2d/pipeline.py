@@ -101,6 +101,8 @@ class Slam2D:
             "n_loop_pruned": 0,
             "n_revision_checks": 0,
             "n_revisions": 0,
+            "n_wheel_edges": 0,
+            "n_wheel_slips": 0,
         }
         self.map = KeyframeMap(config, self.graph)
         self.tracker = Tracker(config, self.map, self.counters)
@@ -301,6 +303,28 @@ class Slam2D:
         return self.loops.candidates(pose, kf)
 
     # --- internals -----------------------------------------------------------------------------
+    def _wheel_motion(
+        self, previous: Keyframe | None, scan: LaserScan, matched: FloatArray | None
+    ) -> FloatArray | None:
+        """The wheel odometry's motion from the ``previous`` keyframe to this scan, for a
+        wheel-odometry edge (``pose_graph.wheel_factors``, with ``use_odometry``); ``None``
+        without odometry, or where it disagrees with the ``matched`` motion by more than
+        ``wheel_slip_sigmas`` under its noise model (a wheel slip, counted)."""
+        pg = self.config.pose_graph
+        if not (pg.wheel_factors and self.config.tracking.use_odometry):
+            return None
+        if previous is None or previous.odometry is None or scan.odometry is None:
+            return None
+        assert matched is not None
+        delta = se2.between(previous.odometry, np.asarray(scan.odometry, dtype=float))
+        err = se2.between(delta, matched)
+        err[2] = np.arctan2(np.sin(err[2]), np.cos(err[2]))
+        if float(np.sqrt(np.sum((err / pg.wheel_sigmas(delta)) ** 2))) > pg.wheel_slip_sigmas:
+            self.counters["n_wheel_slips"] += 1
+            return None
+        self.counters["n_wheel_edges"] += 1
+        return delta
+
     def _add_keyframe(
         self, points: FloatArray, scan: LaserScan, pose: FloatArray, loop: bool | None = None
     ) -> bool:
@@ -308,7 +332,11 @@ class Slam2D:
         controller's decision, ``None``: the built-in schedule). Returns whether one was closed."""
         odometry = None if not self.keyframes else se2.between(self.graph.poses[-1], pose)
         shape = self.tracker.last_shape if odometry is not None else None
+        previous = self.keyframes[-1] if self.keyframes else None
         kf = self.map.add(points, scan, pose, odometry, shape)
+        wheel = self._wheel_motion(previous, scan, odometry)
+        if wheel is not None:
+            self.graph.add_wheel_odometry(wheel)
         lc = self.config.loop_closure
         searching = loop is not None or self.config.loop_closure_enabled
         closed = self.loops.try_close(kf, loop) if searching else False

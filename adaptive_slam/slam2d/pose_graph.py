@@ -13,12 +13,18 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from adaptive_slam.config_build import POSITIVE, at_least, domains
+from adaptive_slam.config_build import NON_NEGATIVE, POSITIVE, at_least, domains
 
 FloatArray = NDArray[np.float64]
 
 
 @domains(
+    wheel_sigma_xy_m=POSITIVE,
+    wheel_sigma_xy_per_m=NON_NEGATIVE,
+    wheel_sigma_theta_rad=POSITIVE,
+    wheel_sigma_theta_per_rad=NON_NEGATIVE,
+    wheel_sigma_theta_per_m=NON_NEGATIVE,
+    wheel_slip_sigmas=POSITIVE,
     odom_sigma_xy_m=POSITIVE,
     odom_sigma_theta_rad=POSITIVE,
     loop_sigma_xy_m=POSITIVE,
@@ -29,7 +35,17 @@ FloatArray = NDArray[np.float64]
 @dataclass(frozen=True)
 class PoseGraphConfig:
     """Noise of the constraints (standard deviations in metres and radians) and the loop-closure
-    robust-kernel width (in standard deviations)."""
+    robust-kernel width (in standard deviations).
+
+    With ``wheel_factors`` and a log's wheel odometry, each keyframe also gets an edge from the
+    wheel odometry between it and the keyframe before, with a noise model that scales with the
+    motion (the usual odometry model): σ_xy = ``wheel_sigma_xy_m`` + ``wheel_sigma_xy_per_m`` ×
+    distance, σ_θ = ``wheel_sigma_theta_rad`` + ``wheel_sigma_theta_per_rad`` × |turn| +
+    ``wheel_sigma_theta_per_m`` × distance. Scan matching leaves the along-axis motion in a
+    corridor to the wheels; without them the chain there is free to stretch, and a closure one
+    corridor bay off bends it instead of being pruned. Where the scan-matched motion between
+    the two keyframes disagrees with the wheels' by more than ``wheel_slip_sigmas`` (the
+    Mahalanobis distance under that model), the wheels slipped: the edge is left out."""
 
     odom_sigma_xy_m: float = 0.05
     odom_sigma_theta_rad: float = 0.01
@@ -37,6 +53,24 @@ class PoseGraphConfig:
     loop_sigma_theta_rad: float = 0.01
     loop_cauchy_k: float = 3.0
     relinearize_skip: int = 1
+    wheel_factors: bool = False
+    wheel_sigma_xy_m: float = 0.01
+    wheel_sigma_xy_per_m: float = 0.05
+    wheel_sigma_theta_rad: float = 0.005
+    wheel_sigma_theta_per_rad: float = 0.1
+    wheel_sigma_theta_per_m: float = 0.02
+    wheel_slip_sigmas: float = 4.0
+
+    def wheel_sigmas(self, delta: FloatArray) -> FloatArray:
+        """Standard deviations [x, y, θ] of a wheel-odometry motion ``delta`` [x, y, θ]."""
+        dist = float(np.hypot(delta[0], delta[1]))
+        s_xy = self.wheel_sigma_xy_m + self.wheel_sigma_xy_per_m * dist
+        s_th = (
+            self.wheel_sigma_theta_rad
+            + self.wheel_sigma_theta_per_rad * abs(float(delta[2]))
+            + self.wheel_sigma_theta_per_m * dist
+        )
+        return np.array([s_xy, s_xy, s_th])
 
 
 def _key(i: int) -> int:
@@ -138,6 +172,16 @@ class PoseGraph2D:
         p = self._isam.calculateEstimate().atPose2(_key(i))
         self._estimate[i] = (p.x(), p.y(), p.theta())
         return self._estimate
+
+    def add_wheel_odometry(self, delta: FloatArray) -> None:
+        """Constrain the newest node's pose in the previous node's frame to the wheel odometry's
+        ``delta`` [x, y, θ], with the motion-scaled noise of
+        :meth:`PoseGraphConfig.wheel_sigmas`."""
+        i = len(self._estimate) - 1
+        if i < 1:
+            raise ValueError("a wheel-odometry edge needs two nodes")
+        noise = gtsam.noiseModel.Diagonal.Sigmas(self.config.wheel_sigmas(delta))
+        self._graph.add(gtsam.BetweenFactorPose2(_key(i - 1), _key(i), gtsam.Pose2(*delta), noise))
 
     def add_loop(self, i: int, j: int, relative: FloatArray) -> None:
         """Constrain node j's pose in node i's frame to ``relative`` [x, y, θ]."""

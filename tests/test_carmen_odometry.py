@@ -1,0 +1,107 @@
+"""A CARMEN log's wheel odometry: the ODOM stream interpolated at each scan's own timestamp, and
+timestamps out of order counted, never reordered."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adaptive_slam.datasets import read_scan_log
+from adaptive_slam.errors import InputFormatError
+
+
+def _odom(x: float, y: float, th: float, t: float) -> str:
+    return f"ODOM {x} {y} {th} 0.1 0.0 0.0 {t} host {t}"
+
+
+def _flaser(t: float, odom: tuple[float, float, float]) -> str:
+    ranges = " ".join(["2.0"] * 180)
+    x, y, th = odom
+    return f"FLASER 180 {ranges} {x} {y} {th} {x} {y} {th} {t} host {t}"
+
+
+def _write(path: Path, lines: list[str]) -> Path:
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_each_scan_gets_the_odometry_stream_at_its_own_timestamp(tmp_path: Path) -> None:
+    # readings at t = 0, 1, 2 (x = 0, 1, 3; heading across ±π); the laser lines carry the last
+    # reading before them, as CARMEN logs do
+    log = _write(
+        tmp_path / "a.log",
+        [
+            _odom(0.0, 0.0, 3.0, 0.0),
+            _flaser(0.25, (0.0, 0.0, 3.0)),
+            _odom(1.0, 0.0, -3.0, 1.0),
+            _flaser(1.5, (1.0, 0.0, -3.0)),
+            _odom(3.0, 2.0, -3.0, 2.0),
+        ],
+    )
+    scans = read_scan_log(log)
+    # scan 0: a quarter of the way from reading 0 to reading 1, heading the short way over π
+    dth = math.remainder(-3.0 - 3.0, 2 * math.pi)
+    expected = math.remainder(3.0 + 0.25 * dth, 2 * math.pi)
+    np.testing.assert_allclose(scans[0].odometry, [0.25, 0.0, expected], atol=1e-12)
+    np.testing.assert_allclose(scans[1].odometry, [2.0, 1.0, -3.0], atol=1e-12)
+    assert scans.n_odometry_readings == 3 and scans.n_odometry_interpolated == 2
+    assert scans.n_scans_out_of_order == 0 and scans.n_odometry_out_of_order == 0
+    # the laser lines' own fields, one flag away
+    logged = read_scan_log(log, interpolate_odometry=False)
+    np.testing.assert_allclose(logged[0].odometry, [0.0, 0.0, 3.0])
+    np.testing.assert_allclose(logged[1].odometry, [1.0, 0.0, -3.0])
+    assert logged.n_odometry_interpolated == 0
+
+
+def test_out_of_order_timestamps_are_counted_and_the_file_order_kept(tmp_path: Path) -> None:
+    # scan 1 is stamped late (after the reading that follows it) and scan 2 earlier than scan 1;
+    # reading 3 is stamped earlier than reading 2: nothing is reordered, the two scans whose
+    # stamps do not lie between their neighbouring readings keep their lines' own odometry
+    log = _write(
+        tmp_path / "b.log",
+        [
+            _odom(0.0, 0.0, 0.0, 0.0),
+            _flaser(0.5, (0.0, 0.0, 0.0)),
+            _odom(1.0, 0.0, 0.0, 1.0),
+            _flaser(2.7, (1.0, 0.0, 0.0)),  # late: the next reading is stamped 2.0
+            _odom(2.0, 0.0, 0.0, 2.0),
+            _flaser(2.2, (2.0, 0.0, 0.0)),  # earlier than the scan before it
+            _odom(3.0, 0.0, 0.0, 1.9),  # earlier than the reading before it
+            _flaser(3.5, (3.0, 0.0, 0.0)),  # after the last reading: nothing to interpolate
+        ],
+    )
+    scans = read_scan_log(log)
+    assert [s.index for s in scans] == [0, 1, 2, 3]
+    assert [s.timestamp for s in scans] == [0.5, 2.7, 2.2, 3.5]  # as logged, in file order
+    assert scans.n_scans_out_of_order == 1
+    assert scans.n_odometry_out_of_order == 1
+    assert scans.n_odometry_interpolated == 1
+    np.testing.assert_allclose(scans[0].odometry, [0.5, 0.0, 0.0])
+    np.testing.assert_allclose(scans[1].odometry, [1.0, 0.0, 0.0])  # its own line's
+    np.testing.assert_allclose(scans[2].odometry, [2.0, 0.0, 0.0])  # between 2.0 and 1.9: its own
+    np.testing.assert_allclose(scans[3].odometry, [3.0, 0.0, 0.0])
+
+
+def test_a_malformed_odom_line_names_its_line(tmp_path: Path) -> None:
+    log = _write(
+        tmp_path / "c.log", [_odom(0.0, 0.0, 0.0, 0.0), "ODOM 1.0 zero", _flaser(0.5, (0, 0, 0))]
+    )
+    with pytest.raises(InputFormatError, match=r"c\.log:2.*malformed ODOM line"):
+        read_scan_log(log)
+    lenient = read_scan_log(log, lenient=True)
+    assert lenient.n_malformed_lines == 1 and len(lenient) == 1
+
+
+@pytest.mark.skipif(
+    not Path(__file__).parents[1].joinpath("../shared/data/raw2d/intel.clf.gz").exists(),
+    reason="shared data not found (../shared/data/raw2d)",
+)
+def test_intel_raw_log_counts() -> None:
+    log = read_scan_log(Path(__file__).parents[1] / "../shared/data/raw2d/intel.clf.gz")
+    # the data README: 13,631 scans, 26,915 ODOM lines, 631 scans out of time order
+    assert len(log) == 13631 and log.n_odometry_readings == 26915
+    assert log.n_scans_out_of_order == 631
+    assert 0 < log.n_odometry_interpolated < len(log)
