@@ -12,7 +12,10 @@ output or a KITTI raw drive) it runs
   DIR`` (the LIO back-end's command; LiDAR-only with its ``--lidar-only`` / ``--no-imu`` flag)
   when that command exists — otherwise the row says "not available";
 
-and prints one table: ATE_T [m] and [% of the path], ATE_R [deg] (evo, SE(3) Umeyama), RPE over
+and prints one table: ATE_T [m] and [% of the path], ATE_R [deg] (evo, SE(3) Umeyama; and after
+evo's ``align_origin``, which stays defined where a nearly straight path leaves the Umeyama
+rotation about the road free — see ``metrics.se3_errors``; the drive's cross-path spread is
+printed under the table), RPE over
 1 s (10 sweeps) in m and deg, keyframes and loop closures (ours), and scans/s of the odometry
 loop (points already in memory; the scan reading not counted).
 
@@ -204,10 +207,10 @@ def main() -> int:
     rows: list[dict[str, Any]] = []
     header = (
         "| drive | method | sweeps | path [m] | ATE_T [m] | ATE_T [%] | ATE_R [deg] "
-        "| RPE_T 1 s [m] | RPE_R 1 s [deg] | keyframes | loops | scans/s |"
+        "| ATE_R origin [deg] | RPE_T 1 s [m] | RPE_R 1 s [deg] | keyframes | loops | scans/s |"
     )
     print(header)
-    print("|---" * 12 + "|")
+    print("|---" * 13 + "|")
     for seq in drives:
         n = len(seq) if args.frames is None else min(args.frames, len(seq))
         for method in args.methods:
@@ -221,7 +224,7 @@ def main() -> int:
             if "unavailable" in result:
                 row["note"] = result["unavailable"]
                 cells = [seq.name, LABELS[method], str(n), "–", f"not available ({row['note']})"]
-                print("| " + " | ".join(cells + ["–"] * 7) + " |", flush=True)
+                print("| " + " | ".join(cells + ["–"] * 8) + " |", flush=True)
             else:
                 row.update(evaluate(seq, result))
                 for key in ("scans_per_s", "keyframes", "loops", "their_metrics"):
@@ -229,12 +232,19 @@ def main() -> int:
                 print(
                     f"| {seq.name} | {LABELS[method]} | {n} | {row['path_length_m']:.0f} "
                     f"| {row['ATE_T_m']:.3f} | {row['ATE_T_percent']:.2f} "
-                    f"| {row['ATE_R_deg']:.3f} | {row['RPE_T_m']:.3f} | {row['RPE_R_deg']:.3f} "
+                    f"| {row['ATE_R_deg']:.3f} | {row['ATE_R_origin_deg']:.3f} "
+                    f"| {row['RPE_T_m']:.3f} | {row['RPE_R_deg']:.3f} "
                     f"| {_fmt(row['keyframes'], 0)} | {_fmt(row['loops'], 0)} "
                     f"| {_fmt(row['scans_per_s'], 1)} |",
                     flush=True,
                 )
             rows.append(row)
+    spreads = {r["drive"]: r["spread_m"] for r in rows if "spread_m" in r}
+    for drive, spread in spreads.items():
+        print(
+            f"{drive}: ground truth RMS spread along its principal axes "
+            f"{spread[0]:.2f} / {spread[1]:.2f} / {spread[2]:.2f} m"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
     return 0

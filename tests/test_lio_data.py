@@ -288,3 +288,31 @@ def test_simulate_drive_refuses_a_foreign_folder(
     assert main(argv) == 2
     assert "not a simulated drive" in capsys.readouterr().err
     assert (foreign / "notes.txt").read_text() == "keep me"
+
+
+def test_se3_errors_of_known_perturbations() -> None:
+    from adaptive_slam.metrics.se3_errors import se3_errors
+
+    t, ref = _lidar_poses()
+    g = np.eye(4)
+    g[:3, :3] = Rotation.from_euler("xyz", [3, -2, 40], degrees=True).as_matrix()
+    g[:3, 3] = (5.0, -3.0, 1.0)
+    d = np.eye(4)
+    d[:3, :3] = Rotation.from_euler("z", 2.0, degrees=True).as_matrix()
+    # another world frame: nothing is wrong
+    errors = se3_errors(ref, g @ ref, t)
+    for key in ("ATE_T_m", "ATE_R_deg", "ATE_R_origin_deg", "RPE_T_m", "RPE_R_deg"):
+        assert errors[key] == pytest.approx(0.0, abs=1e-6), key
+    # and a 2° mounting error: positions align exactly, every rotation is 2° off
+    errors = se3_errors(ref, g @ ref @ d, t)
+    assert errors["ATE_T_m"] == pytest.approx(0.0, abs=1e-6)
+    assert errors["ATE_R_deg"] == pytest.approx(2.0, abs=1e-6)
+    # a ±0.1 m vertical zig-zag no rigid alignment can take out: ATE_T 0.1 m
+    zigzag = ref.copy()
+    zigzag[:, 2, 3] += 0.1 * (-1.0) ** np.arange(len(t))
+    errors = se3_errors(ref, zigzag, t)
+    assert errors["ATE_T_m"] == pytest.approx(0.1, abs=0.005)
+    assert errors["ATE_T_percent"] == pytest.approx(
+        100 * errors["ATE_T_m"] / errors["path_length_m"]
+    )
+    assert errors["spread_m"][0] > errors["spread_m"][1] > errors["spread_m"][2]

@@ -7,6 +7,13 @@ scale) and returns evo's APE RMSE of the translation part (ATE_T, metres) and of
 angle (ATE_R, degrees), and the RPE RMSE over pairs ``rpe_delta_frames`` apart (translation
 metres, rotation degrees; unaligned, as RPE is invariant to it). ``path_length_m`` is the
 reference's, so ``ATE_T / path_length_m`` is the drift share the issue's target asks for.
+
+The Umeyama alignment fits positions only, so its rotation about an axis along which the
+reference hardly spreads is fitted to the errors themselves: on a (nearly) straight drive the
+roll about the road is free and ATE_R can read tens of degrees for a rotation error of one.
+``spread_m`` (3,) gives the reference's RMS spread along its principal axes (one small entry:
+a line; the smallest small: a plane), and ``ATE_R_origin_deg`` is the rotation APE after evo's
+``align_origin`` (first poses made equal), which such paths leave well defined.
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ def _traj(poses: ArrayLike, times: ArrayLike, name: str) -> PoseTrajectory3D:
 
 def se3_errors(
     ref_poses: ArrayLike, est_poses: ArrayLike, times: ArrayLike, rpe_delta_frames: int = 10
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """ATE_T [m], ATE_R [deg] (SE(3)-aligned RMSE), RPE_T [m] and RPE_R [deg] (RMSE over pairs
     ``rpe_delta_frames`` apart), ``path_length_m`` and ``ATE_T_percent`` of associated poses."""
     ref = _traj(ref_poses, times, "reference")
@@ -65,6 +72,14 @@ def se3_errors(
             rpe = evo_metrics.RPE(relation, delta, Unit.frames, all_pairs=False)
             rpe.process_data((ref, est))
             out[key] = float(rpe.get_statistic(evo_metrics.StatisticsType.rmse))
+        origin = copy.deepcopy(est)
+        origin.align_origin(ref)
+        ape = evo_metrics.APE(evo_metrics.PoseRelation.rotation_angle_deg)
+        ape.process_data((ref, origin))
+        out["ATE_R_origin_deg"] = float(ape.get_statistic(evo_metrics.StatisticsType.rmse))
+    centred = ref.positions_xyz - ref.positions_xyz.mean(axis=0)
+    spread = np.linalg.svd(centred, compute_uv=False) / np.sqrt(len(centred))
+    out["spread_m"] = [float(v) for v in spread]
     length = float(ref.path_length)
     out["path_length_m"] = length
     out["ATE_T_percent"] = 100.0 * out["ATE_T_m"] / length if length > 0 else float("nan")
