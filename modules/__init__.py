@@ -1,14 +1,16 @@
 """Neural networks as plain, typed ``nn.Module``s (installed as ``adaptive_slam.modules``).
 
-Empty in the first slice: the SAC actor/critics and the shared temporal encoder arrive with the
-training issue. Modules here never import Hydra.
+The SAC actor / critics, the shared temporal encoder and its heads (Bernoulli keyframe / loop,
+Gaussian, values), and their TensorDict wrappers for TorchRL. Modules here never import Hydra.
 """
 
 from .encoder import EncoderOutput, LSTMState, SharedTemporalEncoder
 from .heads import (
     BERNOULLI_ACTIONS,
     BernoulliHeads,
+    GaussianHead,
     ImuBiasHead,
+    ScalarValueHead,
     ValueHeads,
     bernoulli_composite_kwargs,
     make_bernoulli_composite,
@@ -30,8 +32,12 @@ from .tdmodules import (
     encoder_primer,
     encoder_tdmodule,
     ppo_actor_tdmodule,
+    ppo_gaussian_actor_tdmodule,
+    ppo_scalar_value_tdmodule,
     ppo_value_tdmodule,
     sac_actor_tdmodule,
+    sac_encoder_actor_tdmodule,
+    sac_encoder_qvalue_tdmodule,
     sac_qvalue_tdmodule,
     sac_twin_qvalue_tdmodules,
 )
@@ -46,10 +52,12 @@ __all__ = [
     "BernoulliHeads",
     "EncoderAdapter",
     "EncoderOutput",
+    "GaussianHead",
     "ImuBiasHead",
     "LSTMState",
     "QCritic",
     "SacActor",
+    "ScalarValueHead",
     "SharedTemporalEncoder",
     "SpectralMLP",
     "TwinQCritic",
@@ -59,8 +67,12 @@ __all__ = [
     "encoder_tdmodule",
     "make_bernoulli_composite",
     "ppo_actor_tdmodule",
+    "ppo_gaussian_actor_tdmodule",
+    "ppo_scalar_value_tdmodule",
     "ppo_value_tdmodule",
     "sac_actor_tdmodule",
+    "sac_encoder_actor_tdmodule",
+    "sac_encoder_qvalue_tdmodule",
     "sac_qvalue_tdmodule",
     "sac_twin_qvalue_tdmodules",
     "spectral_linear",

@@ -19,7 +19,9 @@ from torch import Tensor, nn
 __all__ = [
     "BERNOULLI_ACTIONS",
     "BernoulliHeads",
+    "GaussianHead",
     "ImuBiasHead",
+    "ScalarValueHead",
     "ValueHeads",
     "bernoulli_composite_kwargs",
     "make_bernoulli_composite",
@@ -88,6 +90,44 @@ class ValueHeads(nn.Module):
     def forward(self, policy_obs: Tensor) -> tuple[Tensor, Tensor]:
         """(..., policy_dim) -> (V_kf, V_lc), each (..., 1)."""
         return self.keyframe_value(policy_obs), self.loop_value(policy_obs)
+
+
+class GaussianHead(nn.Module):
+    """A Gaussian policy head for continuous actions: ``policy_obs`` (..., policy_dim) -> ``loc``
+    and ``scale`` (..., action_dim) of the pre-tanh Gaussian (a ``TanhNormal`` squashes it into
+    the action bounds). The log standard deviation is clamped to [``log_std_min``,
+    ``log_std_max``] (SAC's bounds, :data:`~.sac.LOG_STD_MIN`): PPO on the race env's
+    incremental parameter updates, read off the shared encoder as the Bernoulli heads are."""
+
+    def __init__(
+        self,
+        policy_dim: int,
+        action_dim: int,
+        hidden: Sequence[int] = (64,),
+        log_std_min: float = -5.0,
+        log_std_max: float = 2.0,
+    ) -> None:
+        super().__init__()
+        self.net = _small_mlp(policy_dim, hidden, 2 * action_dim)
+        self.log_std_min, self.log_std_max = log_std_min, log_std_max
+
+    def forward(self, policy_obs: Tensor) -> tuple[Tensor, Tensor]:
+        """(..., policy_dim) -> (loc, scale), each (..., action_dim)."""
+        loc, log_std = self.net(policy_obs).chunk(2, dim=-1)
+        return loc, log_std.clamp(self.log_std_min, self.log_std_max).exp()
+
+
+class ScalarValueHead(nn.Module):
+    """One value function V(s): ``policy_obs`` (..., policy_dim) -> (..., 1), a small MLP (the
+    single-reward counterpart of :class:`ValueHeads`)."""
+
+    def __init__(self, policy_dim: int = 64, hidden: Sequence[int] = (64,)) -> None:
+        super().__init__()
+        self.value = _small_mlp(policy_dim, hidden, 1)
+
+    def forward(self, policy_obs: Tensor) -> Tensor:
+        """(..., policy_dim) -> (..., 1)."""
+        return self.value(policy_obs)
 
 
 def bernoulli_composite_kwargs(

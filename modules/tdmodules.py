@@ -28,7 +28,14 @@ from torchrl.envs import TensorDictPrimer
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
 from .encoder import SharedTemporalEncoder
-from .heads import BERNOULLI_ACTIONS, BernoulliHeads, ValueHeads, bernoulli_composite_kwargs
+from .heads import (
+    BERNOULLI_ACTIONS,
+    BernoulliHeads,
+    GaussianHead,
+    ScalarValueHead,
+    ValueHeads,
+    bernoulli_composite_kwargs,
+)
 from .sac import QCritic, SacActor, TwinQCritic
 
 __all__ = [
@@ -39,8 +46,12 @@ __all__ = [
     "encoder_primer",
     "encoder_tdmodule",
     "ppo_actor_tdmodule",
+    "ppo_gaussian_actor_tdmodule",
+    "ppo_scalar_value_tdmodule",
     "ppo_value_tdmodule",
     "sac_actor_tdmodule",
+    "sac_encoder_actor_tdmodule",
+    "sac_encoder_qvalue_tdmodule",
     "sac_qvalue_tdmodule",
     "sac_twin_qvalue_tdmodules",
 ]
@@ -277,3 +288,83 @@ def ppo_value_tdmodule(
         out_keys=["keyframe_value", "loop_value", value_key],
     )
     return TensorDictSequential(enc, values)
+
+
+#: The encoder inputs of a controller that does not carry the LSTM state across decisions (SAC's
+#: replay buffer samples transitions out of order): the IMU window and the context only.
+WINDOW_IN_KEYS: tuple[NestedKey, ...] = ("imu", "imu_mask", "context", "_no_state_h", "_no_state_c")
+
+
+def ppo_gaussian_actor_tdmodule(
+    encoder: SharedTemporalEncoder,
+    head: GaussianHead,
+    action_spec: Bounded,
+    *,
+    in_keys: Sequence[NestedKey] = ENCODER_IN_KEYS,
+    out_keys: Sequence[NestedKey] = ENCODER_OUT_KEYS,
+    return_log_prob: bool = True,
+) -> ProbabilisticActor:
+    """PPO policy for continuous actions: encoder -> ``GaussianHead`` -> ``TanhNormal`` inside
+    ``action_spec``'s bounds, writing ``"action"`` and (``return_log_prob``) its log-prob; the
+    encoder's outputs and next recurrent state as :func:`ppo_actor_tdmodule`. The default
+    interaction is the deterministic action (the squashed location)."""
+    head_module = TensorDictModule(head, in_keys=[out_keys[1]], out_keys=["loc", "scale"])
+    backbone = TensorDictSequential(encoder_tdmodule(encoder, in_keys, out_keys), head_module)
+    return ProbabilisticActor(
+        backbone,
+        in_keys=["loc", "scale"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+        return_log_prob=return_log_prob,
+        default_interaction_type=InteractionType.DETERMINISTIC,
+    )
+
+
+def ppo_scalar_value_tdmodule(
+    encoder: SharedTemporalEncoder,
+    value_head: ScalarValueHead,
+    *,
+    in_keys: Sequence[NestedKey] = ENCODER_IN_KEYS,
+    value_key: NestedKey = "state_value",
+) -> TensorDictSequential:
+    """Critic V(s) (..., 1) at ``value_key`` on the shared encoder, for one reward (PPO on the
+    race env); as :func:`ppo_value_tdmodule`, it writes no recurrent state."""
+    enc = encoder_tdmodule(encoder, in_keys, {"policy_obs": "policy_obs"})
+    return TensorDictSequential(
+        enc, ValueOperator(value_head, in_keys=["policy_obs"], out_keys=[value_key])
+    )
+
+
+def sac_encoder_actor_tdmodule(
+    encoder: SharedTemporalEncoder,
+    actor: SacActor,
+    action_spec: Bounded,
+    *,
+    return_log_prob: bool = False,
+) -> ProbabilisticActor:
+    """SAC's actor on the shared encoder: encoder (IMU window + context, from a zero LSTM state
+    at every decision) -> ``policy_obs`` -> ``SacActor`` -> ``TanhNormal`` ``"action"`` inside
+    ``action_spec``'s bounds (as :func:`sac_actor_tdmodule`)."""
+    enc = encoder_tdmodule(encoder, WINDOW_IN_KEYS, {"policy_obs": "policy_obs"}, is_init_key=None)
+    head = TensorDictModule(actor, in_keys=["policy_obs"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        TensorDictSequential(enc, head),
+        in_keys=["loc", "scale"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+        return_log_prob=return_log_prob,
+        default_interaction_type=InteractionType.DETERMINISTIC,
+    )
+
+
+def sac_encoder_qvalue_tdmodule(
+    encoder: SharedTemporalEncoder, critic: QCritic
+) -> TensorDictSequential:
+    """One SAC critic on its own encoder: encoder (as :func:`sac_encoder_actor_tdmodule`) ->
+    ``"q_features"`` -> ``QCritic(q_features, action)`` -> ``"state_action_value"``. Give
+    ``SACLoss`` two of them (independent encoders) with ``deactivate_vmap=True``: ``nn.LSTM``
+    has no ``vmap`` batching rule."""
+    enc = encoder_tdmodule(encoder, WINDOW_IN_KEYS, {"policy_obs": "q_features"}, is_init_key=None)
+    return TensorDictSequential(enc, ValueOperator(critic, in_keys=["q_features", "action"]))

@@ -219,16 +219,16 @@ def test_controller_options_instantiate(conf: Any, name: str) -> None:
     cfg = conf(*_option_overrides("controller", name), "seed=7")
     algorithm = builders.make_algorithm(cfg.controller, seed=7, device="cpu")
     assert cfg.controller.name == name
-    if name == "static":
-        assert algorithm is None
-        return
     from adaptive_slam.trainers.ppo import PpoConfig
     from adaptive_slam.trainers.sac_online import SacConfig
+    from adaptive_slam.trainers.static import StaticConfig
 
-    expected = PpoConfig if name == "ppo" else SacConfig
+    # the static controller is a controller with its own (empty) config, not a missing one
+    expected: Any = {"ppo": PpoConfig, "static": StaticConfig}.get(name, SacConfig)
     assert type(algorithm) is expected and algorithm.seed == 7 and algorithm.device == "cpu"
-    # the YAML holds the trainers' documented defaults, seed aside
-    assert dataclasses.replace(algorithm, seed=0) == expected()
+    # the YAML holds the trainers' documented defaults, seed aside (and the encoder's choice)
+    differs = {"network": "shared_encoder"} if name == "sac_encoder" else {}
+    assert dataclasses.replace(algorithm, seed=0) == expected(**differs)
 
 
 def test_ppo_sizes_come_from_the_encoder_group(conf: Any) -> None:
@@ -284,7 +284,7 @@ def test_experiments_select_the_paper_settings(
         assert cfg.env.context.value == "eigenvalues" and cfg.env.reward.icp_budget_ms == 20
 
 
-@pytest.mark.parametrize("controller", ["sac", "eigen_context", "static", "ppo"])
+@pytest.mark.parametrize("controller", ["sac", "sac_encoder", "eigen_context", "static", "ppo"])
 def test_smoke_shrinks_every_controller(conf: Any, controller: str) -> None:
     extra = ["env=slam2d_keyframe"] if controller == "ppo" else []
     full, smoke = (
@@ -294,7 +294,7 @@ def test_smoke_shrinks_every_controller(conf: Any, controller: str) -> None:
     assert smoke.env.max_steps == 8 and full.env.max_steps is None
     length = "total_frames" if controller == "ppo" else "total_steps"
     assert smoke.trainer[length] <= 32 < full.trainer[length]
-    if controller in ("sac", "eigen_context"):
+    if controller in ("sac", "sac_encoder", "eigen_context"):
         assert smoke.controller.algorithm.batch_size < smoke.trainer.total_steps
         assert smoke.controller.algorithm.warm_start_steps < smoke.trainer.total_steps
 
@@ -377,6 +377,7 @@ def _parameters(target: Any) -> set[str]:
 BUILD_TIME = {
     "SacAlgorithmSchema": {"seed", "device", "checkpoint_every", "num_threads"},
     "PpoAlgorithmSchema": {"seed", "device", "num_threads"},
+    "StaticAlgorithmSchema": {"seed", "device", "num_threads"},
     "OnlineTrainerSchema": {"env", "algorithm", "logger", "run_dir"},
     "PpoTrainerSchema": {"env", "algorithm", "logger", "run_dir"},
     "CsvLoggerSchema": {"run_dir"},

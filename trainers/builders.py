@@ -69,10 +69,8 @@ def make_logger(logger_cfg: DictConfig, run_dir: Path) -> RunLogger:
 
 
 def make_algorithm(controller_cfg: DictConfig, *, seed: int, device: str) -> Any:
-    """The controller's hyper-parameter dataclass (``SacConfig``, ``PpoConfig``) with the run's
-    ``seed`` and ``device``, or ``None`` for a controller without one (``static``)."""
-    if controller_cfg.algorithm is None:
-        return None
+    """The controller's config dataclass (``StaticConfig``, ``SacConfig``, ``PpoConfig``) with
+    the run's ``seed`` and ``device``."""
     return _instantiate(controller_cfg.algorithm, seed=seed, device=device)
 
 
@@ -124,16 +122,18 @@ def run_online(
 ) -> dict[str, Any]:
     """``trainer=online``: one action per scan for ``total_steps`` scans, or until
     ``max_episodes`` episodes ended (0: no limit; the paper's protocol counts laps). With a
-    ``SacConfig`` (controller=sac, eigen_context),
+    ``SacConfig`` (controller=sac, sac_encoder, eigen_context),
     :class:`~adaptive_slam.trainers.sac_online.OnlineSacTrainer` learns while it acts,
     checkpointing into ``run_dir/checkpoints`` every ``checkpoint_every`` scans and at the end,
     or resuming from the checkpoint directory ``resume``, keeping the ``keep_checkpoints`` newest
-    periodic ones beside ``last``; with ``None`` (controller=static) the pipeline keeps its
-    parameters. Returns the run's summary."""
-    if algorithm is None:
+    periodic ones beside ``last``; with a ``StaticConfig`` (controller=static) the pipeline
+    keeps its parameters. Returns the run's summary."""
+    from .sac_online import OnlineSacTrainer, SacConfig
+    from .static import StaticConfig, StaticController, run_controller
+
+    if isinstance(algorithm, StaticConfig):
         if resume is not None:
             raise ConfigError("trainer.resume: the static controller has no checkpoint to resume")
-        from .static import StaticController, run_controller
 
         with _progress_bar(total_steps, progress, "scans") as on_step:
             return run_controller(
@@ -145,12 +145,10 @@ def run_online(
                 summary_extra={"algorithm": "static"},
                 max_episodes=max_episodes,
             )
-    from .sac_online import OnlineSacTrainer, SacConfig
-
     if not isinstance(algorithm, SacConfig):
         raise ConfigError(
-            f"trainer=online runs controller=sac, eigen_context or static, not a "
-            f"{type(algorithm).__name__}: use trainer=ppo (experiment=multitask_ppo_2d)"
+            f"trainer=online runs controller=sac, sac_encoder, eigen_context or static, not a "
+            f"{type(algorithm).__name__}: use trainer=ppo (controller=ppo selects it)"
         )
     config = dataclasses.replace(
         algorithm, checkpoint_every=checkpoint_every, num_threads=num_threads
@@ -186,9 +184,7 @@ def run_ppo(
 
     if not isinstance(algorithm, PpoConfig):
         raise ConfigError(
-            f"trainer=ppo runs controller=ppo, not "
-            f"{'a static controller' if algorithm is None else type(algorithm).__name__}: "
-            f"use trainer=online"
+            f"trainer=ppo runs controller=ppo, not a {type(algorithm).__name__}: use trainer=online"
         )
     config = dataclasses.replace(algorithm, num_threads=num_threads)
     checkpoint_dir = Path(run_dir) / "checkpoints"
@@ -234,15 +230,27 @@ def set_threads(num_threads: int) -> None:
 
 def validate(cfg: DictConfig) -> None:
     """Every check of a composed ``train`` config that needs no env: the keys
-    (:func:`check_keys`), the values' domains (:func:`check_values`) and, with
-    ``trainer.resume``, the checkpoint (readable, this format, of this controller's algorithm,
-    before the run's length). Raises the project's errors, naming the key or path."""
+    (:func:`check_keys`), the values' domains (:func:`check_values`), the controller × env ×
+    trainer pair (:func:`~.controllers.check_pair`: refused naming what is missing and what
+    fits) and, with ``trainer.resume``, the checkpoint (readable, this format, of this
+    controller's algorithm, before the run's length). Raises the project's errors, naming the
+    key or path."""
+    from .controllers import check_pair
+    from .static import StaticConfig
+
     check_keys(cfg)
     check_values(cfg)
+    algorithm = make_algorithm(cfg.controller, seed=int(cfg.seed), device=str(cfg.device))
+    check_pair(
+        str(cfg.controller.name),
+        algorithm,
+        str(cfg.env.get("_target_", "")),
+        str(cfg.trainer.get("_target_", "")),
+    )
     resume = cfg.trainer.get("resume")
     if resume is None:
         return
-    if cfg.controller.algorithm is None:
+    if isinstance(algorithm, StaticConfig):
         raise ConfigError("trainer.resume: the static controller has no checkpoint to resume")
     key = "total_steps" if "total_steps" in cfg.trainer else "total_frames"
     state = _check_resume_target(Path(str(resume)), f"trainer.{key}", int(cfg.trainer[key]))

@@ -17,6 +17,12 @@ LSTM policies (the stored states are those of the policy that collected the batc
 stale by the last epoch; the paper does not say how it trains through time). Minibatches are
 shuffled transitions. Collection is a manual loop (``step_and_maybe_reset``), not a TorchRL
 ``Collector``: one env, batch 1, recurrent state and per-step logging are simpler that way.
+
+The heads follow the env's action spec: the Bernoulli keyframe / loop heads with their two value
+functions on an env with ``keyframe`` / ``loop`` actions (``KeyframeGateEnv``), or one Gaussian
+head (``TanhNormal`` inside the bounds) with one value function on an env with a bounded
+``action`` vector — the race env's incremental parameter updates, the same action SAC takes, with
+the race track's IMU window and [c, parameters] as the encoder's tokens.
 """
 
 from __future__ import annotations
@@ -35,33 +41,30 @@ import torch.nn.functional as F
 from adaptive_slam.modules import (
     BERNOULLI_ACTIONS,
     BernoulliHeads,
+    GaussianHead,
+    ScalarValueHead,
     SharedTemporalEncoder,
     ValueHeads,
     encoder_primer,
     encoder_tdmodule,
     ppo_actor_tdmodule,
+    ppo_gaussian_actor_tdmodule,
+    ppo_scalar_value_tdmodule,
     ppo_value_tdmodule,
 )
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import InteractionType, set_composite_lp_aggregate, set_interaction_type
+from torchrl.data import Bounded
 from torchrl.envs import Compose, EnvBase, InitTracker, TransformedEnv
 from torchrl.envs.utils import step_mdp
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from adaptive_slam.atomic import write_json
-from adaptive_slam.errors import ConfigError, InputFormatError
+from adaptive_slam.errors import ConfigError
 
-from .checkpoint import (
-    FORMAT_VERSION,
-    atomic_dir,
-    capture_rng_state,
-    check_checkpoint,
-    read_checkpoint,
-    restore_rng_state,
-    save_state,
-)
+from .checkpoint import FORMAT_VERSION, capture_rng_state
 from .run_logger import RunLogger, env_last_info, step_row
+from .scaffold import TrainerScaffold
 from .signals import StopOnSignal
 
 __all__ = ["PpoConfig", "PpoTrainer"]
@@ -121,16 +124,22 @@ class PpoConfig:
             )
 
 
-class PpoTrainer:
-    """PPO for an env with ``imu`` / ``imu_mask`` / ``context`` observations, Binary ``keyframe``
-    and ``loop`` actions and ``reward_keyframe`` / ``reward_loop`` entries (``KeyframeGateEnv``).
+class PpoTrainer(TrainerScaffold):
+    """PPO for an env with ``imu`` / ``imu_mask`` / ``context`` observations and either Binary
+    ``keyframe`` and ``loop`` actions with ``reward_keyframe`` / ``reward_loop`` entries
+    (``KeyframeGateEnv``: the Bernoulli heads) or a bounded ``action`` vector (the race env:
+    the Gaussian head; :attr:`heads_kind` says which).
 
     Pass the bare env: the trainer wraps it as ``TransformedEnv(env, InitTracker + encoder
     primer)`` (:attr:`env`; the bare one is :attr:`base_env`). Sizes come from the env's specs.
     Actor and critic share one ``SharedTemporalEncoder`` (both losses shape it). ``collect`` takes
     ``frames_per_batch`` steps, carrying the env and the LSTM state across batches; ``update`` runs
     GAE (per branch) and the epochs of clipped-PPO minibatch steps; :meth:`run` chains them.
+    Seeding, threads, checkpoints and the run's signals: :class:`~.scaffold.TrainerScaffold`.
     """
+
+    algorithm = "ppo"
+    counter = "frames"
 
     def __init__(
         self,
@@ -140,28 +149,42 @@ class PpoTrainer:
         checkpoint_dir: Path | None = None,
     ) -> None:
         self.config = config
-        self.logger = logger
-        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
-        if config.num_threads > 0:
-            torch.set_num_threads(config.num_threads)
-        torch.manual_seed(config.seed)
-        self.device = torch.device(config.device)
+        self._setup(config, logger, checkpoint_dir)
         self.base_env = env
         missing = [k for k in ("imu", "context") if k not in env.observation_spec.keys()]
         if missing:
-            raise ConfigError(f"PpoTrainer needs observations {missing} in the env's spec")
-        actions = set(env.full_action_spec.keys())
-        if not set(BERNOULLI_ACTIONS) <= actions:
             raise ConfigError(
-                f"PpoTrainer needs actions {list(BERNOULLI_ACTIONS)}, the env has {sorted(actions)}"
+                f"PpoTrainer needs observations {missing} in the env's spec (an IMU window: "
+                f"env=race or env=slam2d_keyframe)"
+            )
+        actions = set(env.full_action_spec.keys())
+        if set(BERNOULLI_ACTIONS) <= actions:
+            self.heads_kind = "bernoulli"
+            self.action_names: tuple[str, ...] = BERNOULLI_ACTIONS
+        elif "action" in actions and isinstance(env.action_spec, Bounded):
+            self.heads_kind = "gaussian"
+            self.action_names = ("action",)
+        else:
+            raise ConfigError(
+                f"PpoTrainer needs actions {list(BERNOULLI_ACTIONS)} or a bounded 'action', "
+                f"the env has {sorted(actions)}"
             )
         imu_dim = int(env.observation_spec["imu"].shape[-1])
         context_dim = int(env.observation_spec["context"].shape[-1])
         self.encoder = SharedTemporalEncoder(
             imu_dim, context_dim, d_model=config.d_model, n_heads=config.n_heads
         )
-        self.heads = BernoulliHeads(self.encoder.policy_readout.out_features)
-        self.value_heads = ValueHeads(self.encoder.policy_readout.out_features)
+        policy_dim = self.encoder.policy_readout.out_features
+        self.heads: BernoulliHeads | GaussianHead
+        self.value_heads: ValueHeads | ScalarValueHead
+        self.action_dim = 2
+        if self.heads_kind == "bernoulli":
+            self.heads = BernoulliHeads(policy_dim)
+            self.value_heads = ValueHeads(policy_dim)
+        else:
+            self.action_dim = int(env.action_spec.shape[-1])
+            self.heads = GaussianHead(policy_dim, self.action_dim)
+            self.value_heads = ScalarValueHead(policy_dim)
         self.encoder.to(self.device)
         self.heads.to(self.device)
         self.value_heads.to(self.device)
@@ -170,8 +193,15 @@ class PpoTrainer:
 
         # tensordict 0.14's default, forced: per-head log-probs that ClipPPOLoss sums itself.
         with set_composite_lp_aggregate(False):
-            self.actor = ppo_actor_tdmodule(self.encoder, self.heads)
-            self.critic = ppo_value_tdmodule(self.encoder, self.value_heads)
+            if isinstance(self.heads, BernoulliHeads):
+                assert isinstance(self.value_heads, ValueHeads)
+                self.actor = ppo_actor_tdmodule(self.encoder, self.heads)
+                self.critic = ppo_value_tdmodule(self.encoder, self.value_heads)
+            else:
+                assert isinstance(self.value_heads, ScalarValueHead)
+                spec = env.action_spec.to(self.device)
+                self.actor = ppo_gaussian_actor_tdmodule(self.encoder, self.heads, spec)
+                self.critic = ppo_scalar_value_tdmodule(self.encoder, self.value_heads)
             self.loss = ClipPPOLoss(
                 self.actor,
                 self.critic,
@@ -188,9 +218,10 @@ class PpoTrainer:
             value_network=self.critic,
             deactivate_vmap=True,  # nn.LSTM has no vmap batching rule
         )
-        self.gae.set_keys(
-            reward=REWARD_BRANCHES, done=DONE_BRANCHES, terminated=TERMINATED_BRANCHES
-        )
+        if self.heads_kind == "bernoulli":
+            self.gae.set_keys(
+                reward=REWARD_BRANCHES, done=DONE_BRANCHES, terminated=TERMINATED_BRANCHES
+            )
         self.bias_module = encoder_tdmodule(self.encoder, out_keys={"bias": "bias"})
         # loss.parameters() de-duplicates the shared encoder's parameters
         self.params = [p for p in self.loss.parameters() if p.requires_grad]
@@ -207,19 +238,41 @@ class PpoTrainer:
         self._td: TensorDictBase | None = None
         # the current episode's actions: a resumed trainer replays them (see load)
         self._episode_actions: list[dict[str, torch.Tensor]] = []
-        self.interrupted: str | None = None  # the signal that stopped the last run()
+        self._resume_actions: list[dict[str, torch.Tensor]] = []
+        self._step_keys: tuple[Any, ...] = (
+            *OBS_KEYS,
+            "action",
+            *(("action_log_prob",) if self.heads_kind == "gaussian" else ()),
+            ("next", "imu"),
+            ("next", "imu_mask"),
+            ("next", "context"),
+            ("next", "recurrent_state_h"),
+            ("next", "recurrent_state_c"),
+            ("next", "is_init"),
+            ("next", "reward"),
+            ("next", "reward_keyframe"),
+            ("next", "reward_loop"),
+            ("next", "done"),
+            ("next", "terminated"),
+            ("next", "truncated"),
+        )
         self._imu_dim, self._context_dim = imu_dim, context_dim
 
     # --- acting ----------------------------------------------------------------------------------
     def act(self, td: TensorDictBase, deterministic: bool = False) -> TensorDictBase:
-        """Sample (or, ``deterministic``, take the mode of) both Bernoulli actions on ``td``,
-        writing the encoder outputs, logits, ``("action", name)`` with log-probs, the next LSTM
-        state and the env's root ``keyframe`` / ``loop`` action keys."""
-        mode = InteractionType.MODE if deterministic else InteractionType.RANDOM
+        """Sample (or, ``deterministic``, take the mode of) the actions on ``td``, writing the
+        encoder outputs, the heads' parameters, the actions with log-probs and the next LSTM
+        state: both Bernoulli actions at ``("action", name)`` and the env's root ``keyframe`` /
+        ``loop`` keys, or the Gaussian head's ``"action"``."""
+        if self.heads_kind == "bernoulli":
+            mode = InteractionType.MODE if deterministic else InteractionType.RANDOM
+        else:
+            mode = InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM
         with torch.no_grad(), set_interaction_type(mode), set_composite_lp_aggregate(False):
             td = self.actor(td.to(self.device))
-        for name in BERNOULLI_ACTIONS:
-            td.set(name, td.get(("action", name)))
+        if self.heads_kind == "bernoulli":
+            for name in BERNOULLI_ACTIONS:
+                td.set(name, td.get(("action", name)))
         return td
 
     # --- collect ---------------------------------------------------------------------------------
@@ -241,37 +294,25 @@ class PpoTrainer:
             td = self.act(self._td)
             out, nxt = self.env.step_and_maybe_reset(td)
             self._episode_actions.append(
-                {name: out.get(name).detach().to("cpu").clone() for name in BERNOULLI_ACTIONS}
+                {name: out.get(name).detach().to("cpu").clone() for name in self.action_names}
             )
-            steps.append(
-                out.select(
-                    *OBS_KEYS,
-                    "action",
-                    ("next", "imu"),
-                    ("next", "imu_mask"),
-                    ("next", "context"),
-                    ("next", "recurrent_state_h"),
-                    ("next", "recurrent_state_c"),
-                    ("next", "is_init"),
-                    ("next", "reward"),
-                    ("next", "reward_keyframe"),
-                    ("next", "reward_loop"),
-                    ("next", "done"),
-                    ("next", "terminated"),
-                    ("next", "truncated"),
-                    strict=False,
-                ).clone()
-            )
+            steps.append(out.select(*self._step_keys, strict=False).clone())
             self.frames += 1
             self.episode_steps += 1
             reward = float(out["next", "reward"].sum())
             self.episode_return += reward
             done = bool(out["next", "done"].any())
             if self.logger is not None:
-                probs = {
-                    f"p_{name}": float(torch.sigmoid(out["params", name, "logits"]).reshape(-1)[0])
-                    for name in BERNOULLI_ACTIONS
-                }
+                probs: dict[str, Any] = (
+                    {
+                        f"p_{name}": float(
+                            torch.sigmoid(out["params", name, "logits"]).reshape(-1)[0]
+                        )
+                        for name in BERNOULLI_ACTIONS
+                    }
+                    if self.heads_kind == "bernoulli"
+                    else {"action": out["action"]}
+                )
                 self.logger.log_step(
                     step_row(
                         env_last_info(self.env),
@@ -291,6 +332,8 @@ class PpoTrainer:
                 self._episode_actions = []  # step_and_maybe_reset started the next episode
             self._td = nxt
         batch = TensorDict.stack(steps).to(self.device)
+        if self.heads_kind != "bernoulli":
+            return batch
         nxt_td: TensorDictBase = batch.get("next")
         nxt_td.set(
             REWARD_BRANCHES,
@@ -337,6 +380,13 @@ class PpoTrainer:
                 "batches": self.batches,
                 "frames": self.frames,
                 "reward": float(nxt.get("reward").mean()),
+            }
+        )
+        if self.heads_kind == "gaussian":
+            stats["value_target"] = float(batch.get("value_target").mean())
+            return stats
+        stats.update(
+            {
                 "reward_keyframe": float(nxt.get("reward_keyframe").mean()),
                 "reward_loop": float(nxt.get("reward_loop").mean()),
                 "value_target_keyframe": float(batch.get("value_target")[..., 0].mean()),
@@ -400,15 +450,13 @@ class PpoTrainer:
         ``on_batch(frames)`` is called after each batch. A SIGINT / SIGTERM ends the loop after
         the current batch's update (:attr:`interrupted`, the summary's ``"interrupted"`` and
         ``"signal"``). Closes the logger with the summary."""
-        self.interrupted = None
-        with StopOnSignal() as stopper:
-            return self._run(total_frames, on_batch, stopper)
+        return self.run_loop(total_frames, on_batch)
 
     def _run(
         self,
-        total_frames: int,
-        on_batch: Callable[[int], None] | None,
         stopper: StopOnSignal,
+        total_frames: int,
+        on_batch: Callable[[int], None] | None = None,
     ) -> dict[str, Any]:
         t0 = time.perf_counter()
         self.anneal_steps = self.planned_optim_steps(total_frames)
@@ -443,12 +491,7 @@ class PpoTrainer:
             "episodes_finished": self.episodes,
             "run_wall_time_s": wall,
             **{f"last_{k}": v for k, v in last.items() if k.startswith("loss_")},
-            "interrupted": self.interrupted is not None,
         }
-        if self.interrupted is not None:
-            summary["signal"] = self.interrupted
-        if self.logger is not None:
-            summary = self.logger.close(summary)
         return summary
 
     # --- checkpoints -----------------------------------------------------------------------------
@@ -458,6 +501,8 @@ class PpoTrainer:
         return {
             "algorithm": "ppo",
             "env": type(self.base_env).__name__,
+            "heads": self.heads_kind,
+            "action_dim": self.action_dim,
             "imu_dim": self._imu_dim,
             "context_dim": self._context_dim,
             "d_model": self.config.d_model,
@@ -492,26 +537,13 @@ class PpoTrainer:
             "config": asdict(self.config),
         }
 
+    def _meta(self) -> dict[str, Any]:
+        return {"frames": self.frames, "optim_steps": self.optim_steps, "episodes": self.episodes}
+
     def save_checkpoint(self, path: Path) -> Path:
         """Write ``state.pt`` (:meth:`state_dict`) and ``meta.json`` into ``path`` atomically,
         after flushing the logger's CSVs. PPO is on-policy: there is no buffer to keep."""
-        path = Path(path)
-        if self.logger is not None:
-            self.logger.flush()
-        with atomic_dir(path) as tmp:
-            save_state(tmp, self.state_dict())
-            write_json(
-                tmp / "meta.json",
-                {
-                    "algorithm": "ppo",
-                    "format": FORMAT_VERSION,
-                    "frames": self.frames,
-                    "optim_steps": self.optim_steps,
-                    "episodes": self.episodes,
-                },
-            )
-        log.info("checkpoint %s (frame %d)", path, self.frames)
-        return path
+        return super().save_checkpoint(path)
 
     @classmethod
     def load(
@@ -529,36 +561,31 @@ class PpoTrainer:
         ``logger`` in the checkpoint's own run dir continues its CSVs. A checkpoint that is not one
         or was written for another env or encoder raises
         :class:`~adaptive_slam.errors.InputFormatError` naming ``path``."""
-        state = read_checkpoint(path)
+        state = cls._read(path)
         trainer = cls(env, config, logger, checkpoint_dir)
-        check_checkpoint(path, state, trainer.spec())
-        try:
-            trainer.encoder.load_state_dict(state["encoder"])
-            trainer.heads.load_state_dict(state["heads"])
-            trainer.value_heads.load_state_dict(state["value_heads"])
-            trainer.optim.load_state_dict(state["optim"])
-            c = state["counters"]
-            trainer.frames = int(c["frames"])
-            trainer.batches = int(c["batches"])
-            trainer.optim_steps = int(c["optim_steps"])
-            trainer.anneal_steps = None if c["anneal_steps"] is None else int(c["anneal_steps"])
-            trainer.episodes = int(c["episodes"])
-            trainer.generator.set_state(state["generator"])
-            actions = list(state["episode"]["actions"])
-        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise InputFormatError(
-                Path(path) / "state.pt", None, f"checkpoint does not fit this trainer ({reason})"
-            ) from None
-        trainer.env.set_seed(config.seed + trainer.episodes)
+        return cls._from_checkpoint(path, state, trainer, logger)
+
+    def _restore(self, path: Path, state: dict[str, Any]) -> None:
+        self.encoder.load_state_dict(state["encoder"])
+        self.heads.load_state_dict(state["heads"])
+        self.value_heads.load_state_dict(state["value_heads"])
+        self.optim.load_state_dict(state["optim"])
+        c = state["counters"]
+        self.frames = int(c["frames"])
+        self.batches = int(c["batches"])
+        self.optim_steps = int(c["optim_steps"])
+        self.anneal_steps = None if c["anneal_steps"] is None else int(c["anneal_steps"])
+        self.episodes = int(c["episodes"])
+        self.generator.set_state(state["generator"])
+        self._resume_actions = list(state["episode"]["actions"])
+
+    def _resume_env(self, path: Path, state: dict[str, Any]) -> None:
+        self.env.set_seed(self.config.seed + self.episodes)
         saved = state.get("last_observation")
         if saved is not None:
-            trainer._replay_episode(actions, saved)
-            trainer.episode_return = float(c["episode_return"])
-        if logger is not None and Path(path).resolve().parent.parent == logger.run_dir.resolve():
-            logger.resume(trainer.frames, trainer.episode_steps, state.get("logger"))
-        restore_rng_state(state["rng"])
-        return trainer
+            self._replay_episode(self._resume_actions, saved)
+            self.episode_return = float(state["counters"]["episode_return"])
+        self._resume_actions = []
 
     def _replay_episode(
         self, actions: list[dict[str, torch.Tensor]], saved: TensorDictBase

@@ -16,6 +16,16 @@ policy acts (``warm_start_action="policy"``, the paper) or the parameters stay p
 (``"zero"``), and gradient steps begin once ``learning_starts`` transitions are stored — batches
 are drawn with replacement, so learning starts within the standstill, long before the buffer
 holds ``batch_size`` transitions (with ``"zero"`` it waits for the end of the warm start).
+
+Networks (``network``): ``"mlp"``, the paper's spectrally normalised perceptrons on the flat
+``observation`` (pose feature, c, parameters); or ``"shared_encoder"``, the multitask paper's
+shared temporal encoder (attention + LSTM) under the same actor and critics, reading the env's
+IMU window as tokens and [c, parameters] as the context token (the race env's ``imu`` /
+``imu_mask`` / ``context``). The actor and each critic have their own encoder, and each decision
+is encoded from a zero LSTM state: the replay buffer samples transitions out of order, so a
+carried state would be stale (the window already spans the scan period). That variant computes
+the loss with TorchRL's ``SACLoss`` itself (``deactivate_vmap``: ``nn.LSTM`` has no ``vmap``
+rule); the MLP keeps the faster :class:`~.sac_fast.PlainSacLoss`.
 """
 
 from __future__ import annotations
@@ -26,12 +36,22 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from enum import Enum
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any, Literal
 
 import numpy as np
 import torch
-from adaptive_slam.modules import QCritic, SacActor, sac_actor_tdmodule, sac_qvalue_tdmodule
+from adaptive_slam.modules import (
+    QCritic,
+    SacActor,
+    SharedTemporalEncoder,
+    sac_actor_tdmodule,
+    sac_encoder_actor_tdmodule,
+    sac_encoder_qvalue_tdmodule,
+    sac_qvalue_tdmodule,
+)
 from tensordict import TensorDictBase
 from tensordict.nn import InteractionType, set_interaction_type
 from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
@@ -40,26 +60,21 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import step_mdp
 from torchrl.objectives import SACLoss, SoftUpdate
 
-from adaptive_slam.atomic import write_json
-from adaptive_slam.errors import ConfigError, InputFormatError
+from adaptive_slam.errors import ConfigError
 
 from .checkpoint import (
     FORMAT_VERSION,
-    atomic_dir,
     capture_rng_state,
-    check_checkpoint,
     dump_replay_buffer,
     load_replay_buffer,
     prune_checkpoints,
-    read_checkpoint,
-    restore_rng_state,
-    save_state,
 )
 from .run_logger import RunLogger, env_last_info, step_row
 from .sac_fast import PlainSacLoss
+from .scaffold import TrainerScaffold
 from .signals import StopOnSignal
 
-__all__ = ["OnlineSacTrainer", "SacConfig"]
+__all__ = ["Network", "OnlineSacTrainer", "SacConfig"]
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +87,26 @@ TRANSITION_KEYS: tuple[Any, ...] = (
     ("next", "done"),
     ("next", "terminated"),
 )
+
+
+#: The same for the shared-encoder networks: the token observations instead of the vector.
+TOKEN_KEYS: tuple[str, ...] = ("imu", "imu_mask", "context")
+TOKEN_TRANSITION_KEYS: tuple[Any, ...] = (
+    *TOKEN_KEYS,
+    "action",
+    *(("next", k) for k in TOKEN_KEYS),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
+
+
+class Network(str, Enum):
+    """SAC's networks (``SacConfig.network``): the paper's MLPs on the flat observation, or the
+    shared temporal encoder on the IMU tokens and the context."""
+
+    mlp = "mlp"
+    shared_encoder = "shared_encoder"
 
 
 #: What a gradient step reads from a sampled batch, in :class:`PlainSacLoss`'s argument order.
@@ -106,6 +141,8 @@ class SacConfig:
     ``checkpoint_dir``). ``num_threads``: ``torch.set_num_threads`` (process-wide; ≤ 0 leaves it),
     one by default so that runs are reproducible and leave cores to the SLAM. ``loss_function``:
     the critic's regression loss (``"l2"`` as in SAC; TorchRL's default is ``"smooth_l1"``).
+    ``network``: :class:`Network` (the module docstring); ``d_model`` / ``n_heads`` size the
+    shared encoder (``"shared_encoder"`` only).
     """
 
     batch_size: int = 256
@@ -131,8 +168,23 @@ class SacConfig:
     checkpoint_every: int = 0
     num_threads: int = 1
     loss_function: str = "l2"
+    network: Network | str = Network.mlp
+    d_model: int = 64
+    n_heads: int = 4
 
     def __post_init__(self) -> None:
+        try:
+            self.network = Network(self.network).value
+        except ValueError:
+            choices = ", ".join(repr(n.value) for n in Network)
+            raise ConfigError(
+                f"sac.network must be one of {choices}, got {self.network!r}"
+            ) from None
+        if self.d_model < 1 or self.n_heads < 1 or self.d_model % self.n_heads:
+            raise ConfigError(
+                f"sac.d_model ({self.d_model}) must be a positive multiple of sac.n_heads "
+                f"({self.n_heads})"
+            )
         if self.learner not in ("inline", "thread"):
             raise ConfigError(f"sac.learner must be 'inline' or 'thread', got {self.learner!r}")
         for name in ("batch_size", "buffer_size", "publish_every"):
@@ -174,7 +226,7 @@ def _action_spec(env: EnvBase) -> Bounded:
     return spec
 
 
-class OnlineSacTrainer:
+class OnlineSacTrainer(TrainerScaffold):
     """Online SAC on any env with an ``"observation"`` vector and a ``Bounded`` ``"action"``.
 
     Networks: ``SacActor`` (``TanhNormal`` inside the action bounds) and two independently
@@ -186,9 +238,13 @@ class OnlineSacTrainer:
     eval mode (so acting never advances the spectral-norm power iteration) that receives the
     weights after each scan's updates (inline) or every ``publish_every`` steps (thread).
     ``collect`` / ``update`` / ``evaluate`` are the loop's three phases and :meth:`run` chains them;
-    :meth:`save_checkpoint` / :meth:`load` make a run resumable. Constructing a trainer seeds
-    torch's global RNG and the env (``config.seed``) and sets torch's thread count.
+    :meth:`save_checkpoint` / :meth:`load` make a run resumable (:class:`~.scaffold.
+    TrainerScaffold`). Constructing a trainer seeds torch's global RNG and the env
+    (``config.seed``) and sets torch's thread count.
     """
+
+    algorithm = "sac_online"
+    counter = "total_steps"
 
     def __init__(
         self,
@@ -200,25 +256,30 @@ class OnlineSacTrainer:
     ) -> None:
         self.env = env
         self.config = config
-        self.logger = logger
-        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
         self.keep_checkpoints = keep_checkpoints  # step_* dirs kept beside last (None: all)
-        if config.num_threads > 0:
-            torch.set_num_threads(config.num_threads)
-        torch.manual_seed(config.seed)
+        self._setup(config, logger, checkpoint_dir)
         env.set_seed(config.seed)
-        self.device = torch.device(config.device)
 
         spec = _action_spec(env).to(self.device)
         self.action_spec = spec
-        obs_dim = int(env.observation_spec["observation"].shape[-1])
+        self.tokens = config.network == Network.shared_encoder.value
+        self.transition_keys = TOKEN_TRANSITION_KEYS if self.tokens else TRANSITION_KEYS
         act_dim = int(spec.shape[-1])
+        if self.tokens:
+            keys = set(env.observation_spec.keys())
+            missing = [k for k in TOKEN_KEYS if k not in keys]
+            if missing:
+                raise ConfigError(
+                    f"SAC with network=shared_encoder needs observations {missing} in the env's "
+                    f"spec (an IMU window: env=race)"
+                )
+            self.imu_dim = int(env.observation_spec["imu"].shape[-1])
+            obs_dim = int(env.observation_spec["context"].shape[-1])
+        else:
+            obs_dim = int(env.observation_spec["observation"].shape[-1])
         self.obs_dim, self.act_dim = obs_dim, act_dim
-        hidden = tuple(config.hidden)
-        self.actor = sac_actor_tdmodule(SacActor(obs_dim, act_dim, hidden), spec).to(self.device)
-        qnets = [
-            sac_qvalue_tdmodule(QCritic(obs_dim, act_dim, hidden)).to(self.device) for _ in range(2)
-        ]
+        self.actor = self._make_actor(spec).to(self.device)
+        qnets = [self._make_critic().to(self.device) for _ in range(2)]
         self.loss = SACLoss(
             self.actor,
             qnets,
@@ -227,14 +288,17 @@ class OnlineSacTrainer:
             alpha_init=config.init_alpha,
             action_spec=spec,
             target_entropy=config.target_entropy_value(),
+            **({"deactivate_vmap": True} if self.tokens else {}),
         )
         self.loss.make_value_estimator(gamma=config.gamma)
         self.loss.to(self.device)
         self.target_updater = SoftUpdate(self.loss, tau=config.tau)
         # SACLoss's math on SACLoss's own tensors, in plain torch (sac_fast.py): what a gradient
         # step runs (SACLoss keeps the parameters, targets and state dict; tests compare the two)
-        self.plain_loss = PlainSacLoss(
-            self.loss, self.target_updater, spec.space.low, spec.space.high
+        self.plain_loss = (
+            None
+            if self.tokens
+            else PlainSacLoss(self.loss, self.target_updater, spec.space.low, spec.space.high)
         )
         # The acting actor lives on the env's device (the CPU: with device=cuda the learner runs
         # on the GPU and its weights are published to this CPU copy, as in the paper). A fresh
@@ -243,7 +307,7 @@ class OnlineSacTrainer:
         self.acting_device = torch.device(env.device if env.device is not None else "cpu")
         self.acting_spec = _action_spec(env).to(self.acting_device)
         with torch.random.fork_rng(devices=[]):
-            acting = sac_actor_tdmodule(SacActor(obs_dim, act_dim, hidden), self.acting_spec)
+            acting = self._make_actor(self.acting_spec)
         acting.load_state_dict(self.actor.state_dict())
         self.acting_actor = acting.to(self.acting_device).eval()
         self.acting_actor.requires_grad_(False)
@@ -284,7 +348,7 @@ class OnlineSacTrainer:
         # trainer replays them on a fresh episode of the same seed to reach the same env state
         self._episode_actions: list[torch.Tensor] = []
         self._episode_start_env: dict[str, Any] = {}
-        self.interrupted: str | None = None  # the signal that stopped the last run()
+        self._resume_actions: list[torch.Tensor] = []
 
         # Thread learner state. _learn_lock is held for a whole gradient step (checkpoints take
         # it to see a consistent state); _buffer_lock guards the replay buffer; _acting_lock the
@@ -297,6 +361,28 @@ class OnlineSacTrainer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._learner_error: BaseException | None = None
+
+    def _encoder(self) -> SharedTemporalEncoder:
+        cfg = self.config
+        return SharedTemporalEncoder(self.imu_dim, self.obs_dim, cfg.d_model, cfg.n_heads)
+
+    def _make_actor(self, spec: Bounded) -> Any:
+        """The actor (``TanhNormal`` inside ``spec``) of the configured :class:`Network`."""
+        hidden = tuple(self.config.hidden)
+        if not self.tokens:
+            return sac_actor_tdmodule(SacActor(self.obs_dim, self.act_dim, hidden), spec)
+        encoder = self._encoder()
+        head = SacActor(encoder.policy_readout.out_features, self.act_dim, hidden)
+        return sac_encoder_actor_tdmodule(encoder, head, spec)
+
+    def _make_critic(self) -> Any:
+        """One Q-network of the configured :class:`Network`."""
+        hidden = tuple(self.config.hidden)
+        if not self.tokens:
+            return sac_qvalue_tdmodule(QCritic(self.obs_dim, self.act_dim, hidden))
+        encoder = self._encoder()
+        critic = QCritic(encoder.policy_readout.out_features, self.act_dim, hidden)
+        return sac_encoder_qvalue_tdmodule(encoder, critic)
 
     # --- acting ----------------------------------------------------------------------------------
     @property
@@ -355,7 +441,7 @@ class OnlineSacTrainer:
             phase = self.phase
             td = self.env.step(self.act(self._td))
             self._episode_actions.append(td["action"].detach().to("cpu").clone())
-            transition = td.select(*TRANSITION_KEYS).to("cpu")
+            transition = td.select(*self.transition_keys).to("cpu")
             with self._buffer_lock:
                 self.rb.add(transition)
             self.total_steps += 1
@@ -407,10 +493,16 @@ class OnlineSacTrainer:
 
     def _grad_step(self) -> dict[str, float]:
         t0 = time.perf_counter()
-        with self._buffer_lock:
-            batch = self._sample_batch()
-        # SACLoss's math on SACLoss's tensors, without its tensordict and vmap overhead
-        out = self.plain_loss(*(t.to(self.device) for t in batch))
+        if self.plain_loss is None:  # the shared encoder: TorchRL's SACLoss on the tensordict
+            with self._buffer_lock:
+                sampled = self.rb.sample().to(self.device)
+            losses = self.loss(sampled)
+            out: Any = SimpleNamespace(**{k: losses.get(k) for k in _STATS})
+        else:
+            with self._buffer_lock:
+                batch = self._sample_batch()
+            # SACLoss's math on SACLoss's tensors, without its tensordict and vmap overhead
+            out = self.plain_loss(*(t.to(self.device) for t in batch))
         total = out.loss_actor + out.loss_qvalue + out.loss_alpha
         # One backward for the three losses: the critic is detached inside the actor loss and
         # the log-prob inside the temperature loss, so each gradient reaches only its own
@@ -420,7 +512,10 @@ class OnlineSacTrainer:
         total.backward()
         for optim in (self.actor_optim, self.critic_optim, self.alpha_optim):
             optim.step()
-        self.plain_loss.polyak()  # = self.target_updater.step()
+        if self.plain_loss is None:
+            self.target_updater.step()
+        else:
+            self.plain_loss.polyak()  # = self.target_updater.step()
         values = torch.stack([getattr(out, key) for key in _STATS]).detach().tolist()  # one sync
         self.grad_steps += 1
         self.learner_time_s += time.perf_counter() - t0
@@ -510,16 +605,14 @@ class OnlineSacTrainer:
         ``"interrupted": true`` and ``"signal"``). Periodic checkpoints beyond the
         ``keep_checkpoints`` newest are deleted. Closes the logger with the summary, which is
         returned."""
-        self.interrupted = None
-        with StopOnSignal() as stopper:
-            return self._run(total_steps, on_step, max_episodes, stopper)
+        return self.run_loop(total_steps, on_step, max_episodes)
 
     def _run(
         self,
-        total_steps: int,
-        on_step: Callable[[int], None] | None,
-        max_episodes: int,
         stopper: StopOnSignal,
+        total_steps: int,
+        on_step: Callable[[int], None] | None = None,
+        max_episodes: int = 0,
     ) -> dict[str, Any]:
         cfg = self.config
         t0 = time.perf_counter()
@@ -583,12 +676,7 @@ class OnlineSacTrainer:
             "alpha": float(self.loss.log_alpha.detach().exp()),
             "run_wall_time_s": wall,
             "env_params": self._env_state().get("pipeline_params"),
-            "interrupted": self.interrupted is not None,
         }
-        if self.interrupted is not None:
-            summary["signal"] = self.interrupted
-        if self.logger is not None:
-            summary = self.logger.close(summary)
         return summary
 
     # --- evaluate --------------------------------------------------------------------------------
@@ -673,6 +761,12 @@ class OnlineSacTrainer:
             "observation_dim": self.obs_dim,
             "action_dim": self.act_dim,
             "hidden": list(self.config.hidden),
+            "network": self.config.network,
+            **(
+                {"d_model": self.config.d_model, "n_heads": self.config.n_heads}
+                if self.tokens
+                else {}
+            ),
         }
 
     def state_dict(self) -> dict[str, Any]:
@@ -708,33 +802,29 @@ class OnlineSacTrainer:
             "last_observation": None if self._td is None else self._td.to("cpu").clone(),
         }
 
+    def _checkpoint_lock(self) -> Any:
+        # the learner is paused while saving, so the thread learner's state is consistent
+        return self._learn_lock
+
+    def _write_extra(self, directory: Path) -> dict[str, Any]:
+        with self._buffer_lock:
+            dump_replay_buffer(self.rb, directory)
+            return {"transitions": len(self.rb)}
+
+    def _meta(self) -> dict[str, Any]:
+        return {
+            "total_steps": self.total_steps,
+            "grad_steps": self.grad_steps,
+            "episodes": self.episodes,
+            "env": self._env_state(),
+        }
+
     def save_checkpoint(self, path: Path) -> Path:
         """Write a resumable checkpoint directory at ``path`` atomically (temp dir, then rename):
         ``state.pt`` (:meth:`state_dict`), ``replay_buffer/`` and ``meta.json``. The learner is
         paused (its lock held) while saving, so the thread learner's state is consistent; the
         logger's CSVs are flushed first, so they hold every row up to the checkpoint."""
-        path = Path(path)
-        if self.logger is not None:
-            self.logger.flush()
-        with self._learn_lock, atomic_dir(path) as tmp:
-            save_state(tmp, self.state_dict())
-            with self._buffer_lock:
-                dump_replay_buffer(self.rb, tmp)
-                n_transitions = len(self.rb)
-            write_json(
-                tmp / "meta.json",
-                {
-                    "algorithm": "sac_online",
-                    "format": FORMAT_VERSION,
-                    "total_steps": self.total_steps,
-                    "grad_steps": self.grad_steps,
-                    "episodes": self.episodes,
-                    "transitions": n_transitions,
-                    "env": self._env_state(),
-                },
-            )
-        log.info("checkpoint %s (step %d)", path, self.total_steps)
-        return path
+        return super().save_checkpoint(path)
 
     @classmethod
     def load(
@@ -758,40 +848,37 @@ class OnlineSacTrainer:
         written for another env, algorithm or network sizes raises
         :class:`~adaptive_slam.errors.InputFormatError` naming ``path``, before anything is
         restored."""
-        state = read_checkpoint(path)
+        state = cls._read(path)
         trainer = cls(env, config, logger, checkpoint_dir, keep_checkpoints)
-        check_checkpoint(path, state, trainer.spec())
-        try:
-            trainer.loss.load_state_dict(state["loss"])
-            trainer.acting_actor.load_state_dict(state["acting_actor"])
-            trainer.actor_optim.load_state_dict(state["actor_optim"])
-            trainer.critic_optim.load_state_dict(state["critic_optim"])
-            trainer.alpha_optim.load_state_dict(state["alpha_optim"])
-            counters = state["counters"]
-            trainer.total_steps = int(counters["total_steps"])
-            trainer.grad_steps = int(counters["grad_steps"])
-            trainer.episodes = int(counters["episodes"])
-            trainer._credit = float(counters["credit"])
-            trainer.learner_time_s = float(counters["learner_time_s"])
-            trainer.publishes = int(counters["publishes"])
+        return cls._from_checkpoint(path, state, trainer, logger)
+
+    def _restore(self, path: Path, state: dict[str, Any]) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.acting_actor.load_state_dict(state["acting_actor"])
+        self.actor_optim.load_state_dict(state["actor_optim"])
+        self.critic_optim.load_state_dict(state["critic_optim"])
+        self.alpha_optim.load_state_dict(state["alpha_optim"])
+        counters = state["counters"]
+        self.total_steps = int(counters["total_steps"])
+        self.grad_steps = int(counters["grad_steps"])
+        self.episodes = int(counters["episodes"])
+        self._credit = float(counters["credit"])
+        self.learner_time_s = float(counters["learner_time_s"])
+        self.publishes = int(counters["publishes"])
+        self._resume_actions = list(state["episode"]["actions"])
+
+    def _resume_env(self, path: Path, state: dict[str, Any]) -> None:
+        load_replay_buffer(self.rb, path)
+        self.env.set_seed(self.config.seed + self.episodes)
+        if self._resume_actions:
             episode = state["episode"]
-            actions = list(episode["actions"])
-        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise InputFormatError(
-                Path(path) / "state.pt", None, f"checkpoint does not fit this trainer ({reason})"
-            ) from None
-        load_replay_buffer(trainer.rb, path)
-        env.set_seed(config.seed + trainer.episodes)
-        if actions:
-            trainer._replay_episode(episode["start_env"], actions, state.get("last_observation"))
-            trainer.episode_return = float(counters["episode_return"])
+            self._replay_episode(
+                episode["start_env"], self._resume_actions, state.get("last_observation")
+            )
+            self.episode_return = float(state["counters"]["episode_return"])
         else:  # at an episode boundary: the next reset applies the carried parameter values
-            trainer._restore_env_state(state.get("env", {}))
-        if logger is not None and Path(path).resolve().parent.parent == logger.run_dir.resolve():
-            logger.resume(trainer.total_steps, trainer.episode_steps, state.get("logger"))
-        restore_rng_state(state["rng"])
-        return trainer
+            self._restore_env_state(state.get("env", {}))
+        self._resume_actions = []
 
     def _replay_episode(
         self,
@@ -818,9 +905,8 @@ class OnlineSacTrainer:
                 return
             td = step_mdp(td, keep_other=False)
         self.episode_steps = len(actions)
-        if saved is not None and not torch.equal(
-            td["observation"].to("cpu"), saved["observation"].to("cpu")
-        ):
+        key = "context" if self.tokens else "observation"
+        if saved is not None and not torch.equal(td[key].to("cpu"), saved[key].to("cpu")):
             log.warning(
                 "resume: the replayed episode's observation differs from the checkpoint's "
                 "(the env is not deterministic?): continuing from the replayed state"

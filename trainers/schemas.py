@@ -32,6 +32,8 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from adaptive_slam.envs.param_adapt import Context, PoseObs
 from adaptive_slam.errors import ConfigError
 
+from .sac_online import Network
+
 __all__ = [
     "Context",
     "CsvLoggerSchema",
@@ -49,6 +51,7 @@ __all__ = [
     "SacAlgorithmSchema",
     "SacControllerSchema",
     "SharedTemporalEncoderSchema",
+    "StaticAlgorithmSchema",
     "StaticControllerSchema",
     "TimeSource",
     "TrainSchema",
@@ -215,6 +218,9 @@ class SacAlgorithmSchema:
     random_steps: int = num(ge=0)
     deterministic_eval: bool = MISSING
     loss_function: str = MISSING
+    network: Network = Network.mlp
+    d_model: int = num(64, ge=1)
+    n_heads: int = num(4, ge=1)
 
 
 @dataclass
@@ -251,12 +257,20 @@ class SacControllerSchema:
 
 
 @dataclass
+class StaticAlgorithmSchema:
+    """The static controller's config: :class:`adaptive_slam.trainers.static.StaticConfig` (no
+    hyper-parameters; the run's ``seed`` / ``device`` and the trainer's ``num_threads``)."""
+
+    _target_: str = "adaptive_slam.trainers.static.StaticConfig"
+
+
+@dataclass
 class StaticControllerSchema:
-    """``controller/static``: the pipeline keeps its configured parameters (no algorithm)."""
+    """``controller/static``: the pipeline keeps its configured parameters."""
 
     name: str = MISSING
     context: Context = MISSING
-    algorithm: Any = None
+    algorithm: StaticAlgorithmSchema = field(default_factory=StaticAlgorithmSchema)
 
 
 @dataclass

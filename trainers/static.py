@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -21,7 +22,19 @@ from torchrl.envs.utils import step_mdp
 from .run_logger import RunLogger, env_last_info, step_row
 from .signals import StopOnSignal
 
-__all__ = ["Controller", "StaticController", "run_controller", "run_static"]
+__all__ = ["Controller", "StaticConfig", "StaticController", "run_controller", "run_static"]
+
+
+@dataclass
+class StaticConfig:
+    """``controller=static``: the controller's config, as ``SacConfig`` / ``PpoConfig`` are
+    theirs. It has no hyper-parameters; ``seed`` / ``device`` / ``num_threads`` are the run's
+    (given at build time like the learning controllers'), recorded for the summary only — a zero
+    action draws no random number and runs no network."""
+
+    seed: int = 0
+    device: str = "cpu"
+    num_threads: int = 1
 
 
 @runtime_checkable

@@ -17,6 +17,7 @@ from adaptive_slam.envs.keyframe_gate import KeyframeGateEnv, KeyframeRewardConf
 from adaptive_slam.envs.param_adapt import Context, ParamAdaptEnv, PoseObs
 from adaptive_slam.envs.reward import RewardConfig
 from adaptive_slam.envs.sources import SimulatedHallwaySource
+from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError
 from adaptive_slam.slam2d.config import Slam2DConfig
 from adaptive_slam.slam2d.pipeline import Slam2D
@@ -38,6 +39,7 @@ def _source(
     return SimulatedHallwaySource(seed=seed, max_scans=max_scans, world_seed=world_seed)
 
 
+@env_traits("observation", action=ActionKind.continuous)
 def make_slam2d_param_env(
     seed: int = 0,
     max_scans: int | None = None,
@@ -83,6 +85,7 @@ def make_slam2d_param_env(
     )
 
 
+@env_traits("imu", "imu_mask", "context", action=ActionKind.binary)
 def make_slam2d_keyframe_env(
     seed: int = 0,
     max_scans: int | None = None,

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from adaptive_slam.config_build import build_dataclass
 from adaptive_slam.envs.param_adapt import ParamAdaptEnv
 from adaptive_slam.envs.reward import RewardConfig
+from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError
 from adaptive_slam.lidar.localizer import (
     MOTION_PRIORS,
@@ -124,6 +125,7 @@ class RaceLapSource:
         return scan_motion(self._drive, 0)
 
 
+@env_traits("observation", "imu", "imu_mask", "context", action=ActionKind.continuous)
 def make_race_env(
     track: str = "IMS",
     frontend: str = "initial_tuned",

@@ -1,6 +1,7 @@
 # @package _global_
 # The static baseline: the pipeline keeps the parameters it starts with (zero actions), under the
 # same online loop, logger and reward as the learning controllers, so the runs compare directly.
+# Runs on every env (on slam2d_keyframe the zeros mean "skip" and "no loop search").
 defaults:
   - /controller/static_schema@controller
   - _self_
@@ -9,4 +10,5 @@ defaults:
 controller:
   name: static
   context: constrainability      # not read by the controller; keeps the env's state comparable
-  algorithm: null
+  algorithm:
+    _target_: adaptive_slam.trainers.static.StaticConfig
