@@ -5,7 +5,7 @@ Sub-commands:
   ``conf/slam2d.yaml`` and any further ``key=value`` argument overrides that config.
 - ``icp-ab``: the AGV paper's A/B scan-matching experiment on the simulated room.
 - ``localize``: simulate laps on a race track and localize them against its prior map with a
-  static front-end configuration (``conf/localize.yaml``, ``conf/frontend/*.yaml``).
+  static front-end configuration (``conf/localize.yaml``, ``conf/env/frontend/*.yaml``).
 - ``lio``: the LiDAR-inertial SLAM (GTSAM iSAM2 keyframe graph) on a drive folder
   (``adaptive_slam.apps.lio_run``).
 - ``train``: a training or baseline run (``conf/config.yaml``); every further argument goes to the
@@ -54,7 +54,7 @@ def _slam2d_overrides(args: argparse.Namespace) -> list[str]:
         "slam.tracking.variant": args.variant,
         "slam.tracking.mode": args.mode,
         "slam.loop_closure.enabled": args.loop_closure,
-        "slam.tracking.use_odometry": args.use_odometry if args.use_odometry else None,
+        "slam.tracking.use_odometry": args.use_odometry,
         "view": True if args.view else None,
         "snapshot_every": args.snapshot_every,
         "lenient": True if args.lenient else None,
@@ -313,8 +313,17 @@ def cmd_lio(args: argparse.Namespace) -> int:
     from adaptive_slam.apps.lio_run import run_lio_command
 
     run = run_lio_command(args.data, args.out, args.reference, not args.no_imu, args.frames)
-    keys = ("sweeps", "keyframes", "loop_attempts", "loops_accepted", "loops_wrong", "ATE_T_m",
-            "ATE_T_percent", "ATE_R_deg", "scans_per_s")
+    keys = (
+        "sweeps",
+        "keyframes",
+        "loop_attempts",
+        "loops_accepted",
+        "loops_wrong",
+        "ATE_T_m",
+        "ATE_T_percent",
+        "ATE_R_deg",
+        "scans_per_s",
+    )
     print(json.dumps({k: run.metrics[k] for k in keys if k in run.metrics}, indent=2))
     print(f"wrote {args.out}")
     return 0
@@ -328,11 +337,20 @@ def _localize_overrides(args: argparse.Namespace) -> list[str]:
         "out": args.out,
         "progress": False if args.no_progress else None,
     }
-    out = [f"frontend={args.params}"] if args.params else []
+    out = [f"{FRONTEND_GROUP}={args.params}"] if args.params else []
     for key, value in mapping.items():
         if value is not None:
             out.append(f"{key}={json.dumps(value) if isinstance(value, str) else value}")
-    return out + list(args.overrides)
+    # `frontend=NAME` picks a file of the env/frontend group (composed as `frontend`)
+    return out + [
+        f"{FRONTEND_GROUP}={o.split('=', 1)[1]}" if o.startswith("frontend=") else o
+        for o in args.overrides
+    ]
+
+
+#: The defaults-list entry of conf/localize.yaml that picks the front-end file: the group
+#: env/frontend (the node ``train`` composes as env.frontend), composed as ``frontend``.
+FRONTEND_GROUP = "env/frontend@frontend"
 
 
 def cmd_localize(args: argparse.Namespace) -> int:
@@ -630,14 +648,30 @@ def build_parser() -> argparse.ArgumentParser:
         "slam.loop_closure.enabled",
         {None: "on in scan2map, off in scan2scan"},
     )
+    odometry_default = {None: "on when the log carries odometry"}
     _from_config(
         p.add_argument(
             "--use-odometry",
+            dest="use_odometry",
             action="store_true",
-            help="the log's odometry as the initial guess of each match",
+            default=None,
+            help="the log's odometry as the initial guess of each match, and (with "
+            "slam.pose_graph.wheel_factors) as edges between keyframes",
         ),
         cfg,
         "slam.tracking.use_odometry",
+        odometry_default,
+    )
+    _from_config(
+        p.add_argument(
+            "--no-odometry",
+            dest="use_odometry",
+            action="store_false",
+            help="LiDAR only: ignore the log's odometry",
+        ),
+        cfg,
+        "slam.tracking.use_odometry",
+        odometry_default,
     )
     _from_config(
         p.add_argument(
@@ -726,7 +760,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--out", help="directory for ab_results.json (default: print only)")
     a.set_defaults(func=cmd_icp_ab)
 
-    frontends = group_options("frontend")
+    frontends = group_options("env/frontend")
     loc = command(
         "localize",
         "simulate and localize laps on a race track",
@@ -757,8 +791,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     loc.add_argument(
         "--params",
-        choices=frontends or None,  # the files of conf/frontend/
-        help="static front-end configuration: a file of conf/frontend/ (default: "
+        choices=frontends or None,  # the files of conf/env/frontend/
+        help="static front-end configuration: a file of conf/env/frontend/ (default: "
         f"{_localize_frontend()})",
     )
     _from_config(loc.add_argument("--out", help="output directory"), cfg, "out")
@@ -875,8 +909,8 @@ def _localize_frontend() -> str:
     try:
         text = resources.files("adaptive_slam.conf").joinpath("localize.yaml").read_text()
         for entry in yaml.safe_load(text).get("defaults", []):
-            if isinstance(entry, dict) and "frontend" in entry:
-                return str(entry["frontend"])
+            if isinstance(entry, dict) and FRONTEND_GROUP in entry:
+                return str(entry[FRONTEND_GROUP])
     except (OSError, yaml.YAMLError, AttributeError):
         pass
     return "see conf/localize.yaml"

@@ -9,10 +9,20 @@ than that; "revisits beyond radius": keyframes that truly came back to an old pl
 estimate had drifted too far from for any closure search to propose it). Where the published
 relations of Kümmerle et al. 2009 share scans with a corrected log (Intel: 109 of 2984 relations,
 the log re-timed by ``PUBLISHED[name]``'s offset), a second table scores every run on them, for
-the like-for-like comparison with the published scan-matching and graph-mapping figures. Usage::
+the like-for-like comparison with the published scan-matching and graph-mapping figures. The
+corrected logs' odometry fields hold the corrected poses, so these runs are LiDAR-only
+(``--no-odometry``).
+
+``--raw`` runs the raw logs instead (``raw2d/*.clf.gz``: Intel, FR079, ACES at full rate with
+their wheel odometry; scan-to-map with loop closure and the command's defaults, the odometry
+on) and scores each on all its published relations, printing our relations error beside graph
+mapping's published figure (Kümmerle et al. 2009; ``GRAPH_MAPPING``) and whether the target
+holds (mean and std at or below graph mapping's, rotation mean ≤ 0.5°). Usage::
 
     python benchmarks/carmen_accuracy.py --out outputs/bench_carmen [--modes scan2scan,scan2map_lc]
         [--logs intel,aces] [--repeat-voxels 0.04,0.06] [--table-only] [key=value ...]
+    python benchmarks/carmen_accuracy.py --raw --out outputs/bench_raw [--logs intel]
+        [--table-only] [key=value ...]
 """
 
 from __future__ import annotations
@@ -33,10 +43,64 @@ from adaptive_slam.metrics import relations_metric
 from adaptive_slam.paths import carmen_logs, data_path
 
 MODES = {
-    "scan2scan": ["--mode", "scan2scan", "--no-loop-closure"],
-    "scan2map": ["--mode", "scan2map", "--no-loop-closure"],
-    "scan2map_lc": ["--mode", "scan2map", "--loop-closure"],
+    "scan2scan": ["--mode", "scan2scan", "--no-loop-closure", "--no-odometry"],
+    "scan2map": ["--mode", "scan2map", "--no-loop-closure", "--no-odometry"],
+    "scan2map_lc": ["--mode", "scan2map", "--loop-closure", "--no-odometry"],
 }
+
+# graph mapping's published relations error on the raw logs, mean and std in metres
+# (Kümmerle et al., Autonomous Robots 27, 2009; the shared data's README)
+GRAPH_MAPPING = {"intel": (0.031, 0.026), "fr079": (0.056, 0.042), "aces": (0.044, 0.044)}
+ROTATION_TARGET_DEG = 0.5
+
+
+def _raw(args: argparse.Namespace) -> int:
+    """Run (or with --table-only, read) every raw log and print the table against the
+    published graph-mapping figures."""
+    folder = data_path("raw2d")
+    relations = data_path("relations")
+    if folder is None or relations is None:
+        print("shared data not found: set ADAPTIVE_SLAM_DATA", file=sys.stderr)
+        return 1
+    wanted = set(args.logs.split(",")) if args.logs else set(GRAPH_MAPPING)
+    rows = []
+    for log in sorted(folder.glob("*.clf.gz")):
+        name = log.name.split(".")[0]
+        if name not in wanted or not (relations / f"{name}.relations").exists():
+            continue
+        out = Path(args.out) / name
+        if not args.table_only:
+            argv = [
+                "slam2d",
+                "--log",
+                str(log),
+                "--relations",
+                str(relations / f"{name}.relations"),
+            ]
+            if cli_main([*argv, "--out", str(out), "--no-progress", *args.overrides]) != 0:
+                rows.append(f"| {name} | failed |")
+                continue
+        if not (out / "metrics.json").exists():
+            continue
+        m = json.loads((out / "metrics.json").read_text())
+        mean, std = m["relations_trans_mean_m"], m["relations_trans_std_m"]
+        rot = m["relations_rot_mean_deg"]
+        gm_mean, gm_std = GRAPH_MAPPING.get(name, (float("nan"), float("nan")))
+        met = mean <= gm_mean and std <= gm_std and rot <= ROTATION_TARGET_DEG
+        rows.append(
+            f"| {name} | {m['n_scans']} | {m['scans_per_second']:.0f} | "
+            f"{int(m['relations_n_relations'])} | {mean:.3f} ± {std:.3f} | "
+            f"{rot:.2f} ± {m['relations_rot_std_deg']:.2f} | {gm_mean:.3f} ± {gm_std:.3f} | "
+            f"{m['n_loop_closures']} | {m.get('n_wheel_slips', '—')} | "
+            f"{m.get('n_scans_out_of_order', '—')} | {'yes' if met else 'no'} |"
+        )
+    print(
+        "| log | scans | scans/s | relations | ours: trans mean ± std (m) | rot mean ± std (°) | "
+        "graph mapping (published, m) | loops | wheel slips | scans out of order | target |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("\n".join(rows))
+    return 0
 
 
 # log stem -> (relations file under the data root, seconds the relations' clock is ahead of the
@@ -110,8 +174,13 @@ def main() -> int:
     parser.add_argument(
         "--table-only", action="store_true", help="print the table of the runs already in --out"
     )
+    parser.add_argument(
+        "--raw", action="store_true", help="the raw logs with odometry, against graph mapping"
+    )
     parser.add_argument("overrides", nargs="*", help="slam2d config overrides for every run")
     args = parser.parse_args()
+    if args.raw:
+        return _raw(args)
     logs = carmen_logs(args.logs)
     if logs is None:
         print("shared data not found: set ADAPTIVE_SLAM_DATA", file=sys.stderr)

@@ -60,7 +60,7 @@ slam:
     local_hypotheses: all
     inlier_distance_m: 0.1
     min_inlier_ratio: null
-    use_odometry: false
+    use_odometry: null       # null: on when the log carries odometry (--no-odometry: LiDAR only)
     local_map_keyframes: 15
     local_map_voxel_m: 0.05
     keyframe_distance_m: 0.3
@@ -101,6 +101,7 @@ slam:
     attempt_every: 3
     max_correction_m: 0.3
     correction_m_per_m: 0.05
+    odometry_correction_m_per_m: 0.01  # ... instead, with use_odometry (null: the same)
     max_correction_rad: 0.1
     correction_rad_per_m: 0.005
     max_residual_m: 0.3

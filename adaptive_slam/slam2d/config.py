@@ -63,7 +63,9 @@ class TrackingConfig:
     previous scan overlaps less) of the scan's points lie within ``inlier_distance_m`` of the target
     after alignment; otherwise the correlative matcher searches a window around the prediction and
     ICP refines its result (``fallback="never"`` disables it, ``"always"`` runs it every scan).
-    ``use_odometry``: predict with the log's odometry instead of constant velocity. A new keyframe
+    ``use_odometry``: predict with the log's odometry instead of constant velocity (``None``:
+    when the log carries odometry, decided by :func:`adaptive_slam.slam2d.run.resolve_odometry`
+    — the command's default; :class:`Slam2D` itself reads ``None`` as off). A new keyframe
     is
     taken after ``keyframe_distance_m`` or ``keyframe_angle_rad`` of motion. The odometry edge of a
     keyframe carries the shape of the match's translational information, its weakest direction
@@ -130,7 +132,7 @@ class TrackingConfig:
     local_hypotheses: Literal["prediction", "all"] = "all"
     inlier_distance_m: float = 0.1
     min_inlier_ratio: float | None = None
-    use_odometry: bool = False
+    use_odometry: bool | None = None
     local_map_keyframes: int = 15
     local_map_voxel_m: float = 0.05
     keyframe_distance_m: float = 0.3
@@ -194,6 +196,7 @@ class TrackingConfig:
     attempt_every=at_least(1),
     max_correction_m=NON_NEGATIVE,
     correction_m_per_m=NON_NEGATIVE,
+    odometry_correction_m_per_m=NON_NEGATIVE,
     max_correction_rad=NON_NEGATIVE,
     correction_rad_per_m=NON_NEGATIVE,
     max_residual_m=POSITIVE,
@@ -209,7 +212,12 @@ class LoopClosureConfig:
     neighbours on each side, and accepted when the inlier ratio reaches ``min_inlier_ratio`` and the
     correction it implies (measured relative pose against the current estimate) stays within
     ``max_correction_m + correction_m_per_m·d`` and ``max_correction_rad + correction_rad_per_m·d``
-    for a path of d metres between the two keyframes. After optimisation, a closure whose edge the
+    for a path of d metres between the two keyframes — with ``tracking.use_odometry``,
+    ``odometry_correction_m_per_m`` in place of ``correction_m_per_m`` (``None``: the same): with
+    wheel odometry the tracker drifts far less (Intel raw log without closures: 0.5 % of the path
+    at the median, 1.6 % at most), and a wider gate lets a closure one corridor bay off through
+    (Intel: 1.2–1.7 m corrections over 36–41 m of path, the whole relations spread). After
+    optimisation, a closure whose edge the
     graph still violates by more than ``max_residual_m`` / ``max_residual_rad`` is removed again. At
     most one closure is attempted every ``attempt_every`` keyframes. With ``track_loop_submaps``,
     scan-to-map tracking also aligns to the verification submap of every closure whose new keyframe
@@ -230,6 +238,7 @@ class LoopClosureConfig:
     attempt_every: int = 3
     max_correction_m: float = 0.3
     correction_m_per_m: float = 0.05
+    odometry_correction_m_per_m: float | None = 0.01
     max_correction_rad: float = 0.1
     correction_rad_per_m: float = 0.005
     max_residual_m: float = 0.3

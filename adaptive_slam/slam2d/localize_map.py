@@ -306,8 +306,9 @@ def run_localization(
     """Localize ``log`` on ``map_points``; its trajectory (on the scans' time base, as the
     SLAM's) and the metrics record (with ATE/RPE against ``reference``)."""
     from adaptive_slam.datasets.log import scan_times
-    from adaptive_slam.slam2d.run import _trajectory_metrics
+    from adaptive_slam.slam2d.run import _trajectory_metrics, resolve_odometry
 
+    config = resolve_odometry(config, log)
     start = time.perf_counter()
     used, poses, loc, results = localize_log(
         log, map_points, config, initial_pose, global_search, min_inlier_ratio

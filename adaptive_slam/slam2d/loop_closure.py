@@ -110,9 +110,10 @@ class LoopCloser:
         if abs(correction[2]) > lc.max_correction_rad + lc.correction_rad_per_m * travel:
             self.counters["n_loop_rejected"] += 1
             return None
-        if np.hypot(correction[0], correction[1]) > (
-            lc.max_correction_m + lc.correction_m_per_m * travel
-        ):
+        per_m = lc.correction_m_per_m
+        if t.use_odometry and lc.odometry_correction_m_per_m is not None:
+            per_m = lc.odometry_correction_m_per_m
+        if np.hypot(correction[0], correction[1]) > lc.max_correction_m + per_m * travel:
             self.counters["n_loop_rejected"] += 1
             return None
         return icp.transform

@@ -6,7 +6,7 @@ trajectory is given."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +48,15 @@ def _progress(enabled: bool) -> Any:
     )
 
 
+def resolve_odometry(config: Slam2DConfig, log: ScanLog) -> Slam2DConfig:
+    """``config`` with ``tracking.use_odometry=None`` decided: on when a scan of ``log`` carries
+    odometry (a raw CARMEN log, a ROS 2 bag with an odometry topic, the simulated logs)."""
+    if config.tracking.use_odometry is not None:
+        return config
+    has = any(scan.odometry is not None for scan in log.scans)
+    return replace(config, tracking=replace(config.tracking, use_odometry=has))
+
+
 def run_slam2d(
     log: ScanLog,
     config: Slam2DConfig,
@@ -63,7 +72,9 @@ def run_slam2d(
 
     A relations file is matched on the scans' own timestamps (less ``relations_time_offset_s``
     from the relations' times, within ``relations_time_tolerance_s``), even where the log's time
-    base falls back to scan indices: the relations were recorded on the raw log's clock."""
+    base falls back to scan indices: the relations were recorded on the raw log's clock.
+    ``tracking.use_odometry=None`` is decided by :func:`resolve_odometry`."""
+    config = resolve_odometry(config, log)
     slam = Slam2D(config)
     processed = []
     start = time.perf_counter()
