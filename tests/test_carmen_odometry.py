@@ -105,3 +105,56 @@ def test_intel_raw_log_counts() -> None:
     assert len(log) == 13631 and log.n_odometry_readings == 26915
     assert log.n_scans_out_of_order == 631
     assert 0 < log.n_odometry_interpolated < len(log)
+
+
+def test_odometry_is_on_by_default_exactly_when_the_log_carries_some() -> None:
+    from dataclasses import replace
+
+    from adaptive_slam.datasets import ScanLog
+    from adaptive_slam.datasets.scan import LaserScan
+    from adaptive_slam.slam2d.config import Slam2DConfig
+    from adaptive_slam.slam2d.run import resolve_odometry
+
+    beams = np.linspace(-1.0, 1.0, 20)
+    with_odom = ScanLog([LaserScan(np.ones(20), beams, odometry=np.zeros(3))], Path("a"))
+    without = ScanLog([LaserScan(np.ones(20), beams)], Path("b"))
+    auto = Slam2DConfig()
+    assert auto.tracking.use_odometry is None  # conf/slam2d.yaml: null
+    assert resolve_odometry(auto, with_odom).tracking.use_odometry is True
+    assert resolve_odometry(auto, without).tracking.use_odometry is False
+    off = replace(auto, tracking=replace(auto.tracking, use_odometry=False))  # --no-odometry
+    assert resolve_odometry(off, with_odom).tracking.use_odometry is False
+
+
+def test_the_wheel_noise_grows_with_the_motion_and_a_slip_drops_the_edge() -> None:
+    from dataclasses import replace
+
+    from adaptive_slam.datasets.scan import LaserScan
+    from adaptive_slam.slam2d.config import Slam2DConfig
+    from adaptive_slam.slam2d.keyframes import Keyframe
+    from adaptive_slam.slam2d.pipeline import Slam2D
+
+    base = Slam2DConfig()
+    pg = base.pose_graph
+    still = pg.wheel_sigmas(np.zeros(3))
+    drive = pg.wheel_sigmas(np.array([1.0, 0.0, 0.0]))
+    turn = pg.wheel_sigmas(np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(still, [0.01, 0.01, 0.005])
+    np.testing.assert_allclose(drive, [0.06, 0.06, 0.025])
+    np.testing.assert_allclose(turn, [0.01, 0.01, 0.105])
+    config = replace(
+        base,
+        tracking=replace(base.tracking, use_odometry=True),
+        pose_graph=replace(pg, wheel_factors=True),
+    )
+    slam = Slam2D(config)
+    previous = Keyframe(np.zeros((3, 2)), 0, 0.0, odometry=np.zeros(3))
+    scan = LaserScan(np.ones(3), np.zeros(3), odometry=np.array([1.0, 0.0, 0.0]))
+    # the matched motion agrees with the wheels: an edge with the wheels' motion
+    agree = slam._wheel_motion(previous, scan, np.array([1.02, 0.0, 0.0]))
+    np.testing.assert_allclose(agree, [1.0, 0.0, 0.0])  # type: ignore[arg-type]
+    # 0.5 m off (over 8 sigmas at 1 m of motion): the wheels slipped, no edge, counted
+    assert slam._wheel_motion(previous, scan, np.array([0.5, 0.0, 0.0])) is None
+    assert slam.counters["n_wheel_slips"] == 1 and slam.counters["n_wheel_edges"] == 1
+    # off by default
+    assert Slam2D(replace(config, pose_graph=pg))._wheel_motion(previous, scan, agree) is None
