@@ -159,7 +159,8 @@ def run_ours(seq: LioSequence, n: int, lidar_only: bool, help_text: str | None) 
             "times": traj.times,
             "scans_per_s": metrics.get("scans_per_s"),
             "keyframes": metrics.get("keyframes"),
-            "loops": metrics.get("loops_accepted", metrics.get("loop_accepted")),
+            # accepted / attempted loop closures
+            "loops": f"{metrics.get('loops_accepted', '?')}/{metrics.get('loop_attempts', '?')}",
             "their_metrics": {k: v for k, v in metrics.items() if isinstance(v, (int, float))},
         }
     finally:
