@@ -27,9 +27,10 @@ from adaptive_slam.errors import ConfigError
 FloatArray = NDArray[np.float64]
 
 #: Default smoothing of the position splines [s³·m⁻¹-scaled penalty weight]: on the KITTI ground
-#: truth it leaves 0.5–2 cm residuals and accelerations below 5 m/s² (sequence 00).
+#: truth (sequences 00–05) it leaves 0.8–2.2 cm RMS residuals (28 cm at the largest jump of the
+#: recorded poses, on 00) and accelerations below 5.4 m/s².
 POSITION_LAM = 0.05
-#: Default smoothing of the yaw / pitch / roll splines: residuals below 0.1°.
+#: Default smoothing of the yaw / pitch / roll splines: residuals 0.05–0.11° RMS.
 ROTATION_LAM = 1.0e-3
 
 
