@@ -316,3 +316,36 @@ def test_se3_errors_of_known_perturbations() -> None:
         100 * errors["ATE_T_m"] / errors["path_length_m"]
     )
     assert errors["spread_m"][0] > errors["spread_m"][1] > errors["spread_m"][2]
+
+
+def test_simulate_drive_command_writes_a_readable_drive(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    good = _write_kitti_poses(tmp_path / "good.txt")
+    out = tmp_path / "drives" / "s"
+    argv = ["simulate-drive", "--poses", str(good), "--out", str(out), "--max-seconds", "0.25"]
+    assert main(argv) == 0
+    assert "2 sweeps" in capsys.readouterr().out
+    seq = read_lio_sequence(out)
+    assert len(seq) == 2 and seq.lidar == LidarModel.spinning64()
+    assert sorted(p.name for p in out.iterdir()) == [
+        "drive.json",
+        "imu.csv",
+        "poses.txt",
+        "times.txt",
+        "velodyne",
+    ]
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no staging left
+
+
+def test_kitti_raw_sweep_starts_from_timestamps_start(tmp_path: Path) -> None:
+    drive = _write_raw_fixture(tmp_path)
+    starts = [
+        "2011-09-26 13:02:25.900000000",
+        "2011-09-26 13:02:26.010000000",
+        "2011-09-26 13:02:26.110000000",
+    ]
+    (drive / "velodyne_points" / "timestamps_start.txt").write_text("\n".join(starts) + "\n")
+    seq = read_lio_sequence(drive)
+    np.testing.assert_allclose(seq.stamps, [0.0, 0.11, 0.21], atol=1e-6)
+    np.testing.assert_allclose(seq.imu.times[0], 0.064389445, atol=1e-6)
