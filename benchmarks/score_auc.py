@@ -110,6 +110,13 @@ def signals(d: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         key = f"all_planar_information_{k}"
         if key in d:
             s[f"low info {n}, Schur (all planar)"] = -d[key]
+    # along-track checks against the IMU / a wheel-speed sensor (lidar.along_track; high = the
+    # estimated speed disagrees with the car's other sensors)
+    for key in sorted(d):
+        if key.startswith("imu_dv_gap_w"):
+            s[f"IMU speed-change gap, {key[12:]} scans"] = d[key]
+        elif key.startswith("wheel_v_gap_w"):
+            s[f"wheel-speed gap, {key[13:]} scans"] = d[key]
     s["speed"] = d["speed_mps"]
     if "accel_mps2" in d:
         s["|acceleration|"] = np.abs(d["accel_mps2"])

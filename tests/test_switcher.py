@@ -138,3 +138,52 @@ def test_rules_combine_with_or() -> None:
     assert rule.any_risky(open_field, 0) and rule.any_risky(lateral, 0)
     with pytest.raises(ConfigError, match="signal must be one of"):
         RuleSwitcher(LIGHT, HEAVY, signal="none", also=(("lidar_magic", 1.0),))
+
+
+class MovingLocalizer(FakeLocalizer):
+    """A fake localizer whose estimate (``pose``) moves at a constant 30 m/s along x."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.pose = np.eye(4)
+
+    def step_to(self, t: float) -> None:
+        self.pose = np.eye(4)
+        self.pose[0, 3] = 30.0 * t
+
+
+def test_imu_speed_gap_rule_reads_the_estimated_track() -> None:
+    # the car brakes at 6 m/s² from the start; the estimate keeps 30 m/s (constant velocity):
+    # after two windows of 5 scans the gap is 3 m/s, past a 1 m/s threshold
+    scans = np.arange(0.0, 3.0, 0.1)
+    imu_t = np.arange(0.0, 3.0, 0.01)
+    rule = RuleSwitcher(
+        LIGHT,
+        HEAVY,
+        signal="imu_dv_gap",
+        threshold=1.0,
+        hold_scans=0,
+        scan_times=scans,
+        imu_times=imu_t,
+        imu_acc_x=np.full(len(imu_t), -6.0),
+    )
+    loc = MovingLocalizer()
+    heavy_from = None
+    for i, t in enumerate(scans[:15]):
+        rule(loc, None, i)  # type: ignore[arg-type]
+        if heavy_from is None and rule.n_heavy:
+            heavy_from = i
+            assert rule.value(None, i) == pytest.approx(3.0)
+        loc.step_to(float(t))
+    # scans 0..10 stepped before the call at index 11: the first full pair of windows
+    assert heavy_from == 11 and loc.calls == [LIGHT, HEAVY]
+    other = MovingLocalizer()  # re-initialised after a failed lap: the history starts afresh
+    rule(other, None, 15)  # type: ignore[arg-type]
+    assert np.isnan(rule.value(None, 15))
+
+
+def test_track_signals_need_their_sensors() -> None:
+    with pytest.raises(ConfigError, match="imu_dv_gap needs"):
+        RuleSwitcher(LIGHT, HEAVY, signal="imu_dv_gap", threshold=1.0)
+    with pytest.raises(ConfigError, match="wheel_v_gap needs"):
+        RuleSwitcher(LIGHT, HEAVY, signal="none", also=(("wheel_v_gap", 1.0),))

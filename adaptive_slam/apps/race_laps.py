@@ -17,11 +17,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive_slam.geometry import se3
+from adaptive_slam.lidar.along_track import AlongTrackCheck
 from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig, ImuStream
 from adaptive_slam.lidar.prior_map import PriorMap
 from adaptive_slam.lidar.race_scenario import RaceScenario, scan_motion, scans_of_drive
 from adaptive_slam.pipeline import StepResult
 from adaptive_slam.sim.vehicle import Drive
+from adaptive_slam.sim.wheel_speed import simulate_wheel_speed
+
+#: windows (scans) of the along-track checks written to the rows (evaluation columns
+#: ``imu_dv_gap_w<n>`` and ``wheel_v_gap_w<n>``, ``lidar.along_track``)
+ALONG_TRACK_WINDOWS = (5, 10)
 
 FloatArray = NDArray[np.float64]
 
@@ -82,6 +88,14 @@ def run_laps(
     prior = scenario.prior_map()
     drive = scenario.drive(laps, seed)
     imu = scenario.imu(drive, seed) if frontend.motion_prior == "imu" else None
+    # ground-truth-free along-track checks of the estimate against the car's IMU and a
+    # wheel-speed sensor (evaluation columns; a controller reads its own sensors)
+    check_imu = imu if imu is not None else scenario.imu(drive, seed)
+    wheel = simulate_wheel_speed(drive, rng=np.random.default_rng(seed + 6007))
+    checks = [
+        AlongTrackCheck(n, check_imu.times, check_imu.acc[:, 0], wheel.times, wheel.speed)
+        for n in ALONG_TRACK_WINDOWS
+    ]
     est = np.full((len(drive.times), 4, 4), np.nan)
     rows: list[dict[str, Any]] = []
     records: list[LapRecord] = []
@@ -119,6 +133,8 @@ def run_laps(
             if loc is None or failed_before:
                 params = None if loc is None else loc.params
                 loc = _initial_localizer(prior, drive, i, frontend, params, imu)
+                for check in checks:
+                    check.reset()
             lap_state = {"lap": lap, "errors": [], "failure": None, "s0": float(drive.s[i])}
         assert loc is not None
         if lap_state["failure"] is not None and stop_lap_on_failure:
@@ -145,6 +161,10 @@ def run_laps(
             float(e_sensor[2]),
         )
         row["accel_mps2"] = _acceleration(drive, i)
+        for check in checks:
+            check.update(float(drive.times[i]), result.pose)
+            row[f"imu_dv_gap_w{check.window_scans}"] = check.imu_gap()
+            row[f"wheel_v_gap_w{check.window_scans}"] = check.wheel_gap()
         rows.append(row)
         if on_row is not None:
             on_row(row)

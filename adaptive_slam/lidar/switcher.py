@@ -16,6 +16,13 @@ the front-end does not flap between two submaps). Signals, none of which reads g
 - ``paper_cy``: the lateral component of the paper's c of the previous scan (low = degenerate);
 - ``imu_accel``: the magnitude of the accelerometer's longitudinal specific force averaged over
   the last scan period (high = the constant-velocity prediction is wrong);
+- ``imu_dv_gap``: the along-track check of ``lidar.along_track`` up to the previous scan —
+  how far the change of the front-end's estimated speed over the last two windows of
+  ``along_window_scans`` scans disagrees with the change the accelerometer integrates (m/s;
+  high = the estimate drifts along the track: a missed speed change, or the constant-velocity
+  estimate's random walk at constant speed);
+- ``wheel_v_gap``: the estimated mean speed over the last window against a wheel-speed
+  sensor's (``sim.wheel_speed``; needs ``wheel_times`` / ``wheel_speed``; high = drift);
 - ``none``: never switch (the light configuration as a static baseline).
 
 With ``rate_limited`` the parameters move toward the chosen set by at most one step of their
@@ -32,11 +39,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adaptive_slam.errors import ConfigError
+from adaptive_slam.lidar.along_track import AlongTrackCheck
 from adaptive_slam.lidar.localizer import PARAM_SPACE, AdaptiveLocalizer
 
 FloatArray = NDArray[np.float64]
 
-SIGNALS = ("none", "paper_min_ct", "paper_cy", "planar_cx", "planar_info_y", "imu_accel")
+SIGNALS = (
+    "none",
+    "paper_min_ct",
+    "paper_cy",
+    "planar_cx",
+    "planar_info_y",
+    "imu_accel",
+    "imu_dv_gap",
+    "wheel_v_gap",
+)
+#: signals read from the front-end's estimated track (the high-is-risky ones with imu_accel)
+TRACK_SIGNALS = ("imu_dv_gap", "wheel_v_gap")
 
 
 @dataclass
@@ -59,11 +78,37 @@ class RuleSwitcher:
     rate_limited: bool = False
     # further (signal, threshold) pairs: the scan is risky when any of the rules says so
     also: tuple[tuple[str, float], ...] = ()
+    # the along-track signals: their window (scans) and the wheel-speed sensor's samples
+    along_window_scans: int = 5
+    wheel_times: FloatArray | None = None
+    wheel_speed: FloatArray | None = None
 
     def __post_init__(self) -> None:
-        for name in (self.signal, *(a for a, _ in self.also)):
+        names = (self.signal, *(a for a, _ in self.also))
+        for name in names:
             if name not in SIGNALS:
                 raise ConfigError(f"signal must be one of {', '.join(SIGNALS)}, got {name!r}")
+        if "imu_dv_gap" in names and (
+            self.imu_times is None or self.imu_acc_x is None or self.scan_times is None
+        ):
+            raise ConfigError("signal imu_dv_gap needs imu_times, imu_acc_x and scan_times")
+        if "wheel_v_gap" in names and (
+            self.wheel_times is None or self.wheel_speed is None or self.scan_times is None
+        ):
+            raise ConfigError("signal wheel_v_gap needs wheel_times, wheel_speed and scan_times")
+        self._track = (
+            AlongTrackCheck(
+                self.along_window_scans,
+                self.imu_times,
+                self.imu_acc_x,
+                self.wheel_times,
+                self.wheel_speed,
+            )
+            if any(n in TRACK_SIGNALS for n in names)
+            else None
+        )
+        self._loc: AdaptiveLocalizer | None = None
+        self._prev_index: int | None = None
         if self.hold_scans < 0:
             raise ConfigError(f"hold_scans must be >= 0, got {self.hold_scans}")
         if "imu_accel" in (self.signal, *(a for a, _ in self.also)) and (
@@ -92,6 +137,10 @@ class RuleSwitcher:
             if hi <= lo:
                 return float("nan")
             return abs(float(self._cum[hi] - self._cum[lo]) / (hi - lo))
+        if signal == "imu_dv_gap":
+            return self._track.imu_gap() if self._track is not None else float("nan")
+        if signal == "wheel_v_gap":
+            return self._track.wheel_gap() if self._track is not None else float("nan")
         if last_stats is None:
             return float("nan")
         if signal == "paper_min_ct":
@@ -114,7 +163,7 @@ class RuleSwitcher:
         threshold = self.threshold if threshold is None else threshold
         if not np.isfinite(value) or signal == "none":
             return False
-        if signal == "imu_accel":
+        if signal == "imu_accel" or signal in TRACK_SIGNALS:
             return value > threshold
         return value < threshold
 
@@ -125,9 +174,23 @@ class RuleSwitcher:
                 return True
         return False
 
+    def observe(self, loc: AdaptiveLocalizer, index: int) -> None:
+        """Hold the estimate of the scan stepped since the last call (the along-track
+        signals' input); a new localizer (re-initialised after a failed lap) starts afresh."""
+        if self._track is None:
+            return
+        if loc is not self._loc:
+            self._track.reset()
+            self._loc = loc
+        elif self._prev_index is not None:
+            assert self.scan_times is not None
+            self._track.update(float(self.scan_times[self._prev_index]), loc.pose)
+        self._prev_index = index
+
     def __call__(
         self, loc: AdaptiveLocalizer, last_stats: dict[str, Any] | None, index: int
     ) -> None:
+        self.observe(loc, index)
         risky = self.any_risky(last_stats, index)
         self._since_risky = 0 if risky else self._since_risky + 1
         heavy = self._since_risky <= self.hold_scans
