@@ -59,8 +59,8 @@ def run_rule(
     if metrics_path.exists() and not force:
         return dict(json.loads(metrics_path.read_text()))
     base = [f"scenario.track={track}", f"seed={seed}", f"laps={laps}", "progress=false"]
-    light_cfg = compose_localize([*base, f"frontend={light}"])
-    heavy_cfg = compose_localize([*base, f"frontend={heavy}"])
+    light_cfg = compose_localize([*base, f"env/frontend@frontend={light}"])
+    heavy_cfg = compose_localize([*base, f"env/frontend@frontend={heavy}"])
     start_cfg = heavy_cfg if rule == "static_heavy" else light_cfg
     scenario = RaceScenario(start_cfg.scenario)
     controller = None

@@ -1,11 +1,12 @@
 # Hydra primary config of `adaptive-slam localize`: simulate laps on a race track and localize
 # them against the track's prior map with a static front-end configuration (`--params NAME` ==
-# `frontend=NAME`, a file of conf/frontend/). Any key can be overridden as `key=value`, e.g.
+# `frontend=NAME`: a file of conf/env/frontend/, the node `adaptive-slam train` composes as
+# env.frontend). Any key can be overridden as `key=value`, e.g.
 # `frontend.params.voxel_size_m=2.0 scenario.drive.v_max_mps=40`.
 # Every key, type and numeric range is checked against
 # adaptive_slam.lidar.localize_config.LocalizeCommandConfig before any work.
 defaults:
-  - frontend: initial_tuned
+  - env/frontend@frontend: initial_tuned
   - _self_
 laps: 1
 seed: 0

@@ -73,7 +73,7 @@ def test_slam2d_help_shows_the_composed_defaults(capsys: pytest.CaptureFixture[s
 
 
 def test_localize_help_lists_the_frontend_files(capsys: pytest.CaptureFixture[str]) -> None:
-    files = group_options("frontend")
+    files = group_options("env/frontend")
     assert {"initial_tuned", "conservative"} <= set(files)
     text = " ".join(_help(capsys, "localize").split())
     assert "--params {" + ",".join(files) + "}" in text

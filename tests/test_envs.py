@@ -357,21 +357,21 @@ def test_source_with_one_scan_is_rejected() -> None:
 
 
 def test_race_env_engine_override_is_checked() -> None:
-    # env.engine replaces the frontend file's registration engine; a wrong name is refused
-    # (naming the key and the choices) before the prior map is surveyed
+    # env.frontend.engine replaces the frontend file's registration engine; a wrong name is
+    # refused (naming the key and the choices) before the prior map is surveyed
     from adaptive_slam.envs.race import make_race_env
 
-    with pytest.raises(ConfigError, match=r"env\.engine='gcip'.*gicp"):
-        make_race_env(engine="gcip")
+    with pytest.raises(ConfigError, match=r"env\.frontend\.engine='gcip'.*gicp"):
+        make_race_env(frontend={"engine": "gcip"})
 
 
 def test_race_env_motion_prior_override_is_checked() -> None:
-    # env.motion_prior replaces the frontend file's motion prior; a wrong name is refused
-    # before the prior map is surveyed
+    # env.frontend.motion_prior replaces the frontend file's motion prior; a wrong name is
+    # refused before the prior map is surveyed
     from adaptive_slam.envs.race import make_race_env
 
-    with pytest.raises(ConfigError, match=r"env\.motion_prior='kalman'.*imu"):
-        make_race_env(motion_prior="kalman")
+    with pytest.raises(ConfigError, match=r"env\.frontend.*motion_prior.*imu.*'kalman'"):
+        make_race_env(frontend={"motion_prior": "kalman"})
 
 
 @pytest.mark.slow

@@ -235,11 +235,13 @@ def validate(cfg: DictConfig) -> None:
     fits) and, with ``trainer.resume``, the checkpoint (readable, this format, of this
     controller's algorithm, before the run's length). Raises the project's errors, naming the
     key or path."""
-    from .controllers import check_pair
+    from .controllers import check_env, check_pair
     from .static import StaticConfig
 
     check_keys(cfg)
     check_values(cfg)
+    env_node = OmegaConf.to_container(cfg.env, resolve=True, enum_to_str=True)
+    check_env(str(cfg.env.get("_target_", "")), env_node)
     algorithm = make_algorithm(cfg.controller, seed=int(cfg.seed), device=str(cfg.device))
     check_pair(
         str(cfg.controller.name),

@@ -25,7 +25,7 @@ from .ppo import PpoConfig
 from .sac_online import TOKEN_KEYS, Network, SacConfig
 from .static import StaticConfig
 
-__all__ = ["Needs", "check_pair", "env_options", "loop_of", "needs"]
+__all__ = ["Needs", "check_env", "check_pair", "env_options", "loop_of", "needs"]
 
 #: The trainer loops (``trainer`` group ``_target_``s) by name.
 LOOPS = {
@@ -69,7 +69,7 @@ def _locate(target: str) -> Any:
     module, _, name = target.rpartition(".")
     try:
         return getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError):
+    except (ImportError, AttributeError, ValueError):
         return None
 
 
@@ -81,7 +81,9 @@ def env_options() -> dict[str, tuple[str, EnvTraits | None]]:
     for entry in sorted(folder.iterdir(), key=lambda e: e.name):
         if not (entry.is_file() and entry.name.endswith(".yaml")):
             continue
-        node = (yaml.safe_load(entry.read_text()) or {}).get("env", {})
+        data = yaml.safe_load(entry.read_text()) or {}
+        # an option in package `env` holds the node at its top, a `_global_` one under `env:`
+        node = data["env"] if isinstance(data.get("env"), dict) else data
         target = str(node.get("_target_", ""))
         out[entry.name.removesuffix(".yaml")] = (target, traits_of(_locate(target)))
     return out
@@ -162,3 +164,12 @@ def check_pair(controller: str, algorithm: Any, env_target: str, trainer_target:
         f"controller={controller} needs {' and '.join(wants)}, which env={name} does not offer: "
         f"use {where}" + (f" (e.g. {example})" if example else "")
     )
+
+
+def check_env(env_target: str, node: Any) -> None:
+    """The cheap check the env factory ``env_target`` declares (:class:`EnvTraits`), on its
+    composed node ``node`` (a plain mapping): a wrong front-end or scenario key of the race env
+    is refused before any work, naming the dotted key."""
+    traits = traits_of(_locate(env_target))
+    if traits is not None and traits.check is not None:
+        traits.check(node)

@@ -144,9 +144,7 @@ class RaceEnvSchema:
 
     _target_: str = "adaptive_slam.envs.race.make_race_env"
     track: str = MISSING
-    frontend: str = MISSING
-    engine: str | None = MISSING
-    motion_prior: str | None = MISSING
+    frontend: Any = MISSING  # the env/frontend group's node, checked by FrontEndConfig
     reward: Any = MISSING
     context: Context = MISSING
     seed: int = MISSING

@@ -11,7 +11,7 @@ still (``standstill_s``, the paper's 5 s warm start of the online learner).
 
 from __future__ import annotations
 
-import dataclasses
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -23,38 +23,61 @@ from adaptive_slam.envs.param_adapt import ParamAdaptEnv
 from adaptive_slam.envs.reward import RewardConfig
 from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError
-from adaptive_slam.lidar.localizer import (
-    MOTION_PRIORS,
-    AdaptiveLocalizer,
-    FrontEndConfig,
-    ImuStream,
-)
+from adaptive_slam.lidar.localize_config import check_frontend
+from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig, ImuStream
 from adaptive_slam.lidar.race_scenario import (
     RaceScenario,
     ScenarioConfig,
     scan_motion,
     scans_of_drive,
 )
-from adaptive_slam.lidar.registration import ENGINES
 from adaptive_slam.sim.vehicle import Drive
 
 FloatArray = NDArray[np.float64]
 
 
 def load_frontend(name: str) -> FrontEndConfig:
-    """A named static front-end configuration from ``conf/frontend/<name>.yaml``."""
+    """A named static front-end configuration, ``conf/env/frontend/<name>.yaml``, for callers
+    without Hydra (benchmarks); ``train`` and ``localize`` compose the same file as a node."""
     import importlib.resources
 
     from omegaconf import OmegaConf
 
-    root = importlib.resources.files("adaptive_slam.conf") / "frontend"
+    root = importlib.resources.files("adaptive_slam.conf") / "env" / "frontend"
     path = root / f"{name}.yaml"
     if not path.is_file():
         names = sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
         raise ConfigError(f"frontend={name!r}: no such configuration; use one of {names}")
     values = OmegaConf.to_container(OmegaConf.create(path.read_text()))
     assert isinstance(values, dict)
-    return build_dataclass(FrontEndConfig, {str(k): v for k, v in values.items()}, "frontend")
+    return frontend_config({str(k): v for k, v in values.items()}, "frontend")
+
+
+def frontend_config(
+    values: FrontEndConfig | Mapping[str, Any] | None, prefix: str
+) -> FrontEndConfig:
+    """``values`` (a composed ``env.frontend`` node) as a checked :class:`FrontEndConfig`:
+    :class:`ConfigError` naming ``<prefix>.<key>`` otherwise (:func:`check_frontend`)."""
+    if isinstance(values, FrontEndConfig):
+        fe = values
+    else:
+        items = {str(k): v for k, v in (values or {}).items()}
+        try:
+            fe = build_dataclass(FrontEndConfig, items, prefix)
+        except ConfigError as exc:  # FrontEndConfig's own checks do not know the key's path
+            if str(exc).startswith(prefix):
+                raise
+            raise ConfigError(f"{prefix}: {exc}") from None
+    check_frontend(fe, prefix)
+    return fe
+
+
+def check_race_env(node: Mapping[str, Any]) -> None:
+    """Every check of an ``env=race`` node that needs neither the prior map nor a scan: the
+    front-end and the scenario (``train`` runs it before any work)."""
+    frontend_config(node.get("frontend"), "env.frontend")
+    values: dict[str, Any] = {"track": node.get("track", "IMS"), **(node.get("scenario") or {})}
+    build_dataclass(ScenarioConfig, values, "env.scenario")
 
 
 class RaceLapSource:
@@ -125,12 +148,12 @@ class RaceLapSource:
         return scan_motion(self._drive, 0)
 
 
-@env_traits("observation", "imu", "imu_mask", "context", action=ActionKind.continuous)
+@env_traits(
+    "observation", "imu", "imu_mask", "context", action=ActionKind.continuous, check=check_race_env
+)
 def make_race_env(
     track: str = "IMS",
-    frontend: str = "initial_tuned",
-    engine: str | None = None,
-    motion_prior: str | None = None,
+    frontend: FrontEndConfig | Mapping[str, Any] | None = None,
     reward: RewardConfig | None = None,
     context: str = "constrainability",
     seed: int = 0,
@@ -145,30 +168,21 @@ def make_race_env(
 ) -> ParamAdaptEnv:
     """The race-track parameter-adaptation environment.
 
-    ``frontend`` names the starting configuration (``conf/frontend/``), ``engine`` replaces its
-    registration engine (a name of ``lidar.registration.ENGINES``), ``motion_prior`` its
-    motion prior (``constant_velocity`` or ``imu``); ``scenario`` overrides
+    ``frontend`` is the starting front-end configuration (a :class:`FrontEndConfig` or the
+    composed ``env.frontend`` node, a file of ``conf/env/frontend/``; ``None``: the defaults),
+    its ``engine`` one of ``lidar.registration.ENGINES`` and its ``motion_prior``
+    ``constant_velocity`` or ``imu``; ``scenario`` overrides
     :class:`ScenarioConfig` keys (e.g. ``{"world": {"ground_roughness_m": 0.03}}``); ``laps`` is
     informational for the trainer (one episode = one lap); ``standstill_s`` the warm-start
     standstill before the first lap; ``imu_window`` the IMU samples per observation (the
     ``imu`` / ``imu_mask`` / ``context`` tokens of the shared encoder; 10 per scan at 100 Hz IMU
     and 10 Hz scans, the rest padding)."""
     del laps  # one episode per lap; the trainer decides how many steps to run
-    if engine is not None and engine not in ENGINES:  # checked before the (slow) map survey
-        raise ConfigError(f"env.engine={engine!r}: use one of {', '.join(ENGINES)}")
-    if motion_prior is not None and motion_prior not in MOTION_PRIORS:
-        raise ConfigError(
-            f"env.motion_prior={motion_prior!r}: use one of {', '.join(MOTION_PRIORS)}"
-        )
+    fe = frontend_config(frontend, "env.frontend")  # checked before the (slow) map survey
     values: dict[str, Any] = {"track": track, **(scenario or {})}
     scen_cfg = build_dataclass(ScenarioConfig, values, "env.scenario")
     scen = RaceScenario(scen_cfg, map_cache=Path(map_cache) if map_cache else None)
     prior = scen.prior_map()
-    fe = load_frontend(frontend)
-    if engine is not None:
-        fe = dataclasses.replace(fe, engine=engine)
-    if motion_prior is not None:
-        fe = dataclasses.replace(fe, motion_prior=motion_prior)
     source = RaceLapSource(scen, seed=seed, standstill_s=standstill_s)
 
     def factory(src: Any) -> AdaptiveLocalizer:

@@ -5,7 +5,7 @@ controller × env pair that cannot run is refused from the config alone, before 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any, TypeVar
@@ -27,17 +27,25 @@ class ActionKind(str, Enum):
 
 @dataclass(frozen=True)
 class EnvTraits:
-    """The observation keys of an env's spec and its :class:`ActionKind`."""
+    """The observation keys of an env's spec, its :class:`ActionKind` and, optionally, a check
+    of the factory's arguments (the composed env node as a plain mapping) that costs nothing:
+    it raises ``ConfigError`` naming the key, so that ``train`` refuses it before any work."""
 
     observations: frozenset[str]
     action: ActionKind
+    check: Callable[[Mapping[str, Any]], None] | None = None
 
 
-def env_traits(*observations: str, action: ActionKind) -> Callable[[F], F]:
-    """Decorator of an env factory: declare the observation keys it provides and its action."""
+def env_traits(
+    *observations: str,
+    action: ActionKind,
+    check: Callable[[Mapping[str, Any]], None] | None = None,
+) -> Callable[[F], F]:
+    """Decorator of an env factory: declare the observation keys it provides, its action and
+    the cheap check of its arguments."""
 
     def decorate(factory: F) -> F:
-        setattr(factory, _ATTR, EnvTraits(frozenset(observations), action))
+        setattr(factory, _ATTR, EnvTraits(frozenset(observations), action, check))
         return factory
 
     return decorate

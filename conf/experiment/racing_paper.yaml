@@ -4,7 +4,7 @@
 # the next lap starts from ground truth. Online SAC learns across the laps (5 s standstill warm
 # start before the first). The four rows of BENCHMARKS.md section 9:
 #   adaptive-slam train experiment=racing_paper controller=static
-#   adaptive-slam train experiment=racing_paper controller=static env.frontend=conservative
+#   adaptive-slam train experiment=racing_paper controller=static env/frontend=conservative
 #   adaptive-slam train experiment=racing_paper controller=sac
 #   adaptive-slam train experiment=racing_paper controller=eigen_context
 defaults:
@@ -14,7 +14,6 @@ defaults:
 
 env:
   track: IMS
-  frontend: initial_tuned
   laps: 20
   standstill_s: 5.0
 trainer:

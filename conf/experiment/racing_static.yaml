@@ -10,7 +10,6 @@ defaults:
 
 env:
   track: IMS
-  frontend: initial_tuned
   laps: 1
   standstill_s: 5.0              # the paper's 5 s standstill before the first lap (10 Hz: 50 scans)
 trainer:
