@@ -6,10 +6,12 @@ localize`` (same world, drive, seeds and failure rule).
         --rules none paper_min_ct:0.3 planar_cx:0.002 imu_accel:1.5 --out outputs/switcher
 
 A rule is ``SIGNAL:THRESHOLD``, or several joined by ``+`` (heavy when any fires; e.g.
-``imu_accel:1.5+planar_info_y:1``); ``none`` = the light configuration alone, ``static_heavy``
-the heavy one alone. Each run writes ``OUT/<track>-<rule>/scans.csv`` and ``metrics.json``; the
-table (failed laps, median failure distance, mean compute in model-ms, share of scans run heavy)
-goes to stdout and ``OUT/table.md``. Existing runs are reused unless ``--force``.
+``imu_accel:1.5+planar_info_y:1``; ``imu_dv_gap`` / ``wheel_v_gap``: the along-track checks of
+``lidar.along_track`` against the IMU / the simulated wheel-speed sensor); ``none`` = the light
+configuration alone, ``static_heavy`` the heavy one alone. Each run writes
+``OUT/<track>-<rule>/scans.csv`` and ``metrics.json``; the table (failed laps, median failure
+distance, mean compute in model-ms, share of scans run heavy) goes to stdout and ``OUT/table.md``.
+Existing runs are reused unless ``--force``.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ def run_rule(
     from adaptive_slam.lidar.race_scenario import RaceScenario
     from adaptive_slam.lidar.switcher import RuleSwitcher
     from adaptive_slam.sim.imu import simulate_imu
+    from adaptive_slam.sim.wheel_speed import simulate_wheel_speed
 
     folder = (
         out
@@ -69,6 +72,8 @@ def run_rule(
         signal, _, thr = parts[0]
         drive = scenario.drive(laps, seed)
         imu = simulate_imu(drive, rate_hz=100.0, rng=np.random.default_rng(seed + 31))
+        # the car's wheel-speed sensor (sim.wheel_speed: scale error, slip, noise)
+        wheel = simulate_wheel_speed(drive, rng=np.random.default_rng(seed + 6007))
         controller = RuleSwitcher(
             light=dict(light_cfg.frontend.params),
             heavy=dict(heavy_cfg.frontend.params),
@@ -79,6 +84,8 @@ def run_rule(
             imu_acc_x=imu.acc[:, 0],
             rate_limited=rate_limited,
             also=tuple((name, float(t or 0.0)) for name, _, t in parts[1:]),
+            wheel_times=wheel.times,
+            wheel_speed=wheel.speed,
         )
     t0 = time.perf_counter()
     rows, records, _, _ = run_laps(

@@ -114,7 +114,8 @@ def signals(d: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     # estimated speed disagrees with the car's other sensors)
     for key in sorted(d):
         if key.startswith("imu_dv_gap_w"):
-            s[f"IMU speed-change gap, {key[12:]} scans"] = d[key]
+            n, _, lag = key[12:].partition("_l")
+            s[f"IMU speed-change gap, {n} scans" + (f", lag {lag}" if lag else "")] = d[key]
         elif key.startswith("wheel_v_gap_w"):
             s[f"wheel-speed gap, {key[13:]} scans"] = d[key]
     s["speed"] = d["speed_mps"]
@@ -130,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--grow-m", type=float, default=1.0, help="growth label threshold [m]")
     ap.add_argument("--fail-m", type=float, default=3.0, help="failure threshold [m]")
     ap.add_argument("--accelerating", action="store_true", help="also on |a| > 1 m/s² only")
+    ap.add_argument("--steady", action="store_true", help="also on |a| <= 1 m/s² only")
     ap.add_argument("--json", type=Path, default=None, help="write the table as JSON here")
     args = ap.parse_args(argv)
 
@@ -144,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
         subsets = {"": keep}
         if args.accelerating and "accel_mps2" in d:
             subsets[" a>1"] = keep & (np.abs(d["accel_mps2"]) > 1.0)
+        if args.steady and "accel_mps2" in d:
+            subsets[" a<=1"] = keep & (np.abs(d["accel_mps2"]) <= 1.0)
         name = run.name if run.is_dir() else run.parent.name
         for sub, m in subsets.items():
             for lname in ("grow", "fail"):

@@ -77,6 +77,17 @@ def test_the_second_window_weights_a_sample_by_its_distance_from_the_window_edge
     assert check.imu_speed_change() == pytest.approx(1.0 - 0.01)
 
 
+def test_a_lagged_window_pair_integrates_the_whole_gap() -> None:
+    # windows of 2 scans whose ends are 6 scans apart: the estimate holds 20 m/s while the car
+    # accelerates at 1 m/s² all along — the mean speeds differ by a · 0.6 s
+    check = AlongTrackCheck(2, lag_scans=6, imu_times=IMU_T, imu_acc_x=np.ones(len(IMU_T)))
+    feed(check, 20.0 * np.arange(8) * PERIOD)
+    assert np.isnan(check.imu_gap())  # 8 positions < 6 + 2 + 1
+    check.update(0.8, pose(16.0))
+    assert check.imu_speed_change() == pytest.approx(0.6)
+    assert check.imu_gap() == pytest.approx(0.6)
+
+
 def test_wheel_gap_is_the_speed_error() -> None:
     wheel_t = np.arange(0.0, 3.0, 0.01)
     check = AlongTrackCheck(5, wheel_times=wheel_t, wheel_speed=np.full(len(wheel_t), 20.0))
@@ -88,6 +99,8 @@ def test_wheel_gap_is_the_speed_error() -> None:
 def test_bad_settings_are_refused() -> None:
     with pytest.raises(ConfigError, match="window_scans"):
         AlongTrackCheck(0)
+    with pytest.raises(ConfigError, match="lag_scans"):
+        AlongTrackCheck(5, lag_scans=-1)
     with pytest.raises(ConfigError, match="imu_times"):
         AlongTrackCheck(5, IMU_T, None)
     with pytest.raises(ConfigError, match="WheelSpeedNoise.slip_stiffness"):

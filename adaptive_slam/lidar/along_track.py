@@ -25,7 +25,9 @@ estimated positions of the last ``2 n`` scans (``n = window_scans``) and compare
   sensor's mean over the same time (``sim.wheel_speed``: it sees the speed error itself, plus
   its own scale error and slip).
 
-Both are NaN until ``2 n + 1`` (IMU) or ``n + 1`` (wheel) positions are held. Call
+With ``lag_scans`` m > n the earlier window ends m scans before the last one (a longer
+baseline for a slower drift; the kernel is 1 between the windows). Both are NaN until
+``max(m, n) + n + 1`` (IMU) or ``n + 1`` (wheel) positions are held. Call
 :meth:`AlongTrackCheck.reset` when the front-end is re-initialised.
 """
 
@@ -53,6 +55,8 @@ class AlongTrackCheck:
     wheel_times: FloatArray | None = None
     wheel_speed: FloatArray | None = None
     gravity: float = 9.81
+    # scans between the ends of the two windows of imu_gap (0 or ≤ window_scans: adjacent)
+    lag_scans: int = 0
     _t: list[float] = field(default_factory=list, init=False, repr=False)
     _p: list[FloatArray] = field(default_factory=list, init=False, repr=False)
     _r20: list[float] = field(default_factory=list, init=False, repr=False)
@@ -60,6 +64,9 @@ class AlongTrackCheck:
     def __post_init__(self) -> None:
         if self.window_scans < 1:
             raise ConfigError(f"window_scans must be >= 1, got {self.window_scans}")
+        if self.lag_scans < 0:
+            raise ConfigError(f"lag_scans must be >= 0, got {self.lag_scans}")
+        self._lag = max(self.lag_scans, self.window_scans)
         for a, b, name in (
             (self.imu_times, self.imu_acc_x, "imu"),
             (self.wheel_times, self.wheel_speed, "wheel"),
@@ -87,7 +94,7 @@ class AlongTrackCheck:
         self._t.append(float(time_s))
         self._p.append(np.asarray(pose[:3, 3], dtype=np.float64).copy())
         self._r20.append(float(pose[2, 0]))
-        keep = 2 * self.window_scans + 1
+        keep = self._lag + self.window_scans + 1
         if len(self._t) > keep:
             del self._t[0], self._p[0], self._r20[0]
 
@@ -96,26 +103,37 @@ class AlongTrackCheck:
         pts = np.asarray(self._p[lo : hi + 1])
         return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
 
-    def estimated_speed_change(self) -> float:
-        """Δv_est [m/s] (NaN without 2 n + 1 positions)."""
-        n = self.window_scans
-        if len(self._t) < 2 * n + 1:
-            return float("nan")
+    def _times(self) -> tuple[int, float, float, float, float] | None:
+        """Index of the last scan in the history and the windows' times t, t₁ (start of the
+        last window), t₃ (end of the earlier one) and t₂ (its start); None if too short."""
+        n, m = self.window_scans, self._lag
+        if len(self._t) < m + n + 1:
+            return None
         k = len(self._t) - 1
-        t, t1, t2 = self._t[k], self._t[k - n], self._t[k - 2 * n]
-        return self._length(k - n, k) / (t - t1) - self._length(k - 2 * n, k - n) / (t1 - t2)
+        return k, self._t[k], self._t[k - n], self._t[k - m], self._t[k - m - n]
+
+    def estimated_speed_change(self) -> float:
+        """Δv_est [m/s] (NaN without enough positions)."""
+        w = self._times()
+        if w is None:
+            return float("nan")
+        k, t, t1, t3, t2 = w
+        n, m = self.window_scans, self._lag
+        return self._length(k - n, k) / (t - t1) - self._length(k - m - n, k - m) / (t3 - t2)
 
     def imu_speed_change(self) -> float:
-        """Δv_imu [m/s] (NaN without the IMU or 2 n + 1 positions)."""
-        n = self.window_scans
-        if self.imu_times is None or self.imu_acc_x is None or len(self._t) < 2 * n + 1:
+        """Δv_imu [m/s]: the accelerometer's tangential acceleration integrated with the
+        kernel K(s) = (s − t₂)/(t₃ − t₂) over the earlier window, 1 between the windows and
+        (t − s)/(t − t₁) over the last one (NaN without the IMU or enough positions)."""
+        w = self._times()
+        if self.imu_times is None or self.imu_acc_x is None or w is None:
             return float("nan")
-        k = len(self._t) - 1
-        t, t1, t2 = self._t[k], self._t[k - n], self._t[k - 2 * n]
+        k, t, t1, t3, t2 = w
+        first = k - self._lag - self.window_scans
         times = self.imu_times
         if t2 < times[0] or t > times[-1]:
             return float("nan")
-        cuts = np.asarray(self._t[k - 2 * n :])
+        cuts = np.asarray(self._t[first:])
         inner = times[
             int(np.searchsorted(times, t2, side="right")) : int(
                 np.searchsorted(times, t, side="left")
@@ -127,15 +145,18 @@ class AlongTrackCheck:
         mid = 0.5 * (a_lo + a_hi)
         sample = np.minimum(np.searchsorted(times, mid, side="left"), len(times) - 1)
         scan = np.searchsorted(cuts, mid, side="right") - 1  # the scan interval's start
-        r20 = np.asarray(self._r20[k - 2 * n :])[scan]
+        r20 = np.asarray(self._r20[first:])[scan]
         a_tan = self.imu_acc_x[sample] - self.gravity * r20
         # exact integral of the piecewise-linear kernel over each piece
-        w_b, w_a = t1 - t2, t - t1
-        before = a_hi <= t1 + 1e-12
+        w_b, w_a = t3 - t2, t - t1
         weight = np.where(
-            before,
+            mid < t3,
             ((a_hi - t2) ** 2 - (a_lo - t2) ** 2) / (2.0 * w_b),
-            ((t - a_lo) ** 2 - (t - a_hi) ** 2) / (2.0 * w_a),
+            np.where(
+                mid < t1,
+                a_hi - a_lo,
+                ((t - a_lo) ** 2 - (t - a_hi) ** 2) / (2.0 * w_a),
+            ),
         )
         return float(np.sum(weight * a_tan))
 
