@@ -116,7 +116,9 @@ def evaluate(
     metrics: dict[str, Any] = {
         "sweeps": n,
         "use_imu": slam.cfg.use_imu,
-        "keyframes": slam.graph.n_keyframes,
+        "keyframes": len(slam.kf_poses),
+        "imu_init_method": slam.init_method,
+        "imu_init_gravity_mps2": slam.init_gravity_mps2 if slam.imu_ready else None,
         "loop_attempts": len(slam.loops),
         "loops_accepted": sum(lp.accepted for lp in slam.loops),
         "scans_per_s": n / max(wall_s, 1e-9),

@@ -53,14 +53,16 @@ def pose_sigmas(rotation_rad: float, translation_m: float) -> gtsam.noiseModel.D
 
 class KeyframeGraph:
     """iSAM2 over the keyframes (see the module docstring). ``use_imu=False`` keeps only the pose
-    variables and the LiDAR factors (the LiDAR-only odometry of the same front-end)."""
+    variables and the LiDAR factors (the LiDAR-only odometry of the same front-end).
+    ``prior_pose_sigmas``: (roll and pitch rad, yaw rad, translation m) of the first pose's
+    prior; the velocity and bias priors are isotropic per block."""
 
     def __init__(
         self,
         use_imu: bool = True,
         relinearize_threshold: float = 0.1,
         relinearize_skip: int = 1,
-        prior_pose_sigmas: tuple[float, float] = (1e-3, 1e-3),
+        prior_pose_sigmas: tuple[float, float, float] = (0.05, 1e-3, 1e-3),
         prior_velocity_sigma: float = 1.0,
         prior_acc_bias_sigma: float = 0.05,
         prior_gyro_bias_sigma: float = 5e-3,
@@ -72,7 +74,13 @@ class KeyframeGraph:
         params.setFactorization(factorization)
         self.isam = gtsam.ISAM2(params)
         self.use_imu = use_imu
-        self.prior_pose = pose_sigmas(*prior_pose_sigmas)
+        # roll and pitch are observable against gravity, so only loosely held (the first
+        # attitude is the accelerometer's, off by the car's acceleration); yaw and position are
+        # the gauge and held tightly. Pose3 tangent order: rotation (body x, y, z), translation.
+        tilt, yaw, trans = prior_pose_sigmas
+        self.prior_pose = gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([tilt if use_imu else yaw, tilt if use_imu else yaw, yaw] + [trans] * 3)
+        )
         self.prior_velocity = gtsam.noiseModel.Isotropic.Sigma(3, prior_velocity_sigma)
         self.prior_bias = gtsam.noiseModel.Diagonal.Sigmas(
             np.array([prior_acc_bias_sigma] * 3 + [prior_gyro_bias_sigma] * 3)

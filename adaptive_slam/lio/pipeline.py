@@ -18,6 +18,10 @@ One sweep (``LioSlam.step``):
    submap (accepted when converged with fitness ≤ 0.3, PCL's fitness score as LIO-SAM), and an
    accepted loop becomes a between factor whose variance is the fitness.
 
+The first ``imu_init_s`` (1 s) run as the LiDAR-only odometry; then ``_initialise_imu`` solves
+gravity and the first velocity from those poses and the preintegrated IMU, levels the poses and
+builds the graph over the keyframes so far.
+
 Ground truth never enters this module.
 """
 
@@ -29,6 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.errors import ConfigError
@@ -50,10 +55,14 @@ from adaptive_slam.lio.imu import (
     gravity_aligned_rotation,
     predict_poses,
     preintegrate,
+    to_bias,
 )
 from adaptive_slam.sim.imu import ImuData
 
 FloatArray = NDArray[np.float64]
+
+#: Rounds of the second sweep's bootstrap (see ``LioSlam._bootstrap``).
+BOOTSTRAP_ITERATIONS = 3
 
 
 class LioSource(Protocol):
@@ -80,11 +89,22 @@ class LioConfig:
     ``inlier_distance_m`` defines the registration quality. ``bootstrap_correspondence_m``: the
     correspondence distance of the second sweep, registered before any velocity is known.
     Back-end: ``odometry_sigmas`` (rad, m) of the LiDAR-odometry factor; ``imu_noise`` of the
-    preintegration; ``gravity`` m/s². Loops: ``loop_submap_half_width`` keyframes around the
-    candidate, ``loop_fitness_max`` (PCL's fitness score, m²), verification correspondence
-    distances ``loop_correspondence_m`` (coarse to fine), ``scan_context`` settings.
-    ``use_imu=False``: LiDAR-only odometry with the same front-end (constant-velocity
-    prediction and de-skew, no IMU factors, no loops). ``num_threads`` for small_gicp."""
+    preintegration (the ADIS16448 densities × 5); ``prior_pose_sigmas`` (roll/pitch, yaw rad,
+    translation m) and ``prior_bias_sigmas`` (m/s², rad/s: the IMU's turn-on bias spreads) of
+    the first keyframe; ``imu_init_s`` of LiDAR odometry before the IMU initialisation;
+    ``gravity`` m/s².
+
+    Tuned on drive 04's first 150 sweeps only (BENCHMARKS "LIO back-end"): with the acc-bias
+    prior at 0.05 m/s² or the tilt held loosely (0.05 rad) the graph put the first tilt error
+    into the biases and tilted the trajectory (ATE 0.15–0.24 m, against 0.016 m for the
+    LiDAR-only odometry); held tightly, with the datasheet's bias spreads and the IMU densities
+    inflated 5× (LIO-SAM inflates its IMU's too), 0.039 m.
+
+    Loops: ``loop_submap_half_width`` keyframes around the candidate, ``loop_fitness_max``
+    (PCL's fitness score, m²), verification correspondence distances ``loop_correspondence_m``
+    (coarse to fine), ``scan_context`` settings. ``use_imu=False``: LiDAR-only odometry with
+    the same front-end (constant-velocity prediction and de-skew, no IMU factors, no loops).
+    ``num_threads`` for small_gicp."""
 
     use_imu: bool = True
     loops: bool = True
@@ -99,10 +119,13 @@ class LioConfig:
     bootstrap_correspondence_m: float = 3.0
     max_iterations: int = 30
     local_map_keyframes: int = 20
+    imu_init_s: float = 1.0
     map_every_keyframes: int = 2
     inlier_distance_m: float = 0.5
     odometry_sigmas: tuple[float, float] = (1e-3, 1e-2)
-    imu_noise: ImuNoiseModel = field(default_factory=ImuNoiseModel)
+    prior_pose_sigmas: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
+    prior_bias_sigmas: tuple[float, float] = (0.02, 1e-3)
+    imu_noise: ImuNoiseModel = field(default_factory=lambda: ImuNoiseModel(inflation=5.0))
     gravity: float = 9.81
     loop_submap_half_width: int = 25
     loop_fitness_max: float = 0.3
@@ -115,6 +138,7 @@ class LioConfig:
             "map_voxel_m",
             "max_correspondence_m",
             "bootstrap_correspondence_m",
+            "imu_init_s",
             "inlier_distance_m",
             "gravity",
         )
@@ -180,7 +204,12 @@ class LioSlam:
         self.log = DecisionLog()
         self.engine = make_engine(config.engine, config.num_threads)
         self.params = config.imu_noise.params(config.gravity)
-        self.graph = KeyframeGraph(use_imu=config.use_imu)
+        self.graph = KeyframeGraph(
+            use_imu=config.use_imu,
+            prior_pose_sigmas=config.prior_pose_sigmas,
+            prior_acc_bias_sigma=config.prior_bias_sigmas[0],
+            prior_gyro_bias_sigma=config.prior_bias_sigmas[1],
+        )
         self.odometry_noise = pose_sigmas(*config.odometry_sigmas)
         self.local_map = LocalMap(
             config.local_map_keyframes, config.map_voxel_m, config.num_threads
@@ -198,6 +227,10 @@ class LioSlam:
         self.kf_clouds: list[FloatArray] = []
         self.kf_poses: list[FloatArray] = []  # current estimates (graph), for the local map
         self.kf_state: KeyframeState | None = None
+        # with the IMU: False until ``_initialise_imu`` (LiDAR odometry until then)
+        self.imu_ready = False
+        self.init_gravity_mps2 = float("nan")
+        self.init_method = ""  # "fit" or "accelerometer" (see ``_initialise_imu``)
         self.pose: FloatArray | None = None  # last sweep's pose (world from sensor at its start)
         self.prev_pose: FloatArray | None = None
         self.mid: FloatArray | None = None  # last sweep's mid-sweep pose
@@ -240,17 +273,17 @@ class LioSlam:
             pose0 = se3.make_pose(rot, np.zeros(3))
             rel = np.repeat(np.eye(4)[None], len(knots), axis=0)
             return pose0, knots, rel
-        if self.cfg.use_imu and self.kf_state is not None:
+        if self.imu_ready:
             poses, _ = self._imu_prediction(scan.stamp, knots)
             inv0 = se3.inverse(poses[0])
             return poses[0], knots, np.einsum("ij,kjl->kil", inv0, poses)
-        # constant velocity from the last two sweeps (LiDAR only); with the IMU before its
-        # first state exists (the second sweep), at rest
-        # (the motion between the mid-sweep poses: the start poses carry the de-skew's error
-        # back into the velocity, which oscillates with period 2 — kiss-icp de-skews about the
-        # mid-sweep pose for the same reason)
+        # constant velocity from the last two sweeps (LiDAR only, and with the IMU until its
+        # initialisation; at rest for the second sweep), the motion between the mid-sweep
+        # poses: the start poses carry the de-skew's error back into the velocity, which then
+        # oscillates with period 2 (kiss-icp de-skews about the mid-sweep pose for the same
+        # reason)
         delta = np.eye(4)
-        if self.prev_mid is not None and self.mid is not None and not self.cfg.use_imu:
+        if self.prev_mid is not None and self.mid is not None:
             delta = se3.between(self.prev_mid, self.mid)
         rate = 1.0 / max(self.prev_stamp - self._stamp_before_prev, 1e-3)
         guess = self.pose @ _scaled(delta, (scan.stamp - self.prev_stamp) * rate)
@@ -328,54 +361,38 @@ class LioSlam:
         self.kf_poses.append(pose)
         self.scan_db.add(clouds)
         self.local_map.rebuild(self.kf_clouds, np.array(self.kf_poses))
-        if not self.cfg.use_imu:
-            self.graph.add_first(KeyframeState(pose, np.zeros(3), np.zeros(3), np.zeros(3)))
-            self.kf_state = self.graph.state(0)
 
     def _bootstrap(
         self, scan: PointCloudScan, pose1: FloatArray
     ) -> tuple[FloatArray, FloatArray, float, float, bool, int]:
         """The second sweep, registered before any motion was known: the first motion from the
-        two sweeps' registration (with the IMU: the first velocity, the graph's first state);
-        both sweeps de-skewed again with it, the map rebuilt, the second registered again."""
+        two sweeps' registration, both sweeps de-skewed again with it, the map rebuilt and the
+        second registered again, ``BOOTSTRAP_ITERATIONS`` times."""
         assert self._pending is not None and self.pose is not None
         first, knots0, _ = self._pending
         pose0, t0 = self.kf_poses[0], self.kf_stamp[0]
         dt = max(scan.stamp - t0, 1e-3)
-        if self.cfg.use_imu:
-            assert self.imu is not None
-            v0 = (pose1[:3, 3] - pose0[:3, 3]) / dt
-            self.graph.add_first(KeyframeState(pose0, v0, np.zeros(3), np.zeros(3)))
-            self.kf_state = self.graph.state(0)
-            poses, _ = predict_poses(
-                self.params,
-                self.imu,
-                self.kf_state.nav_state(),
-                t0,
-                self.kf_state.bias(),
-                t0 + knots0,
-            )
-            rel0 = np.einsum("ij,kjl->kil", se3.inverse(poses[0]), poses)
-        else:
+        result = (pose1, self.kf_clouds[0], 0.0, float("inf"), False, 0)
+        for _ in range(BOOTSTRAP_ITERATIONS):
             delta = se3.between(pose0, pose1)
             rel0 = np.array([_scaled(delta, t / dt) for t in knots0])
-        _, clouds0 = self._clouds(first, knots0, rel0)
-        self.kf_clouds[0] = clouds0
-        self.scan_db = sc.ScanContextDatabase(self.cfg.scan_context)
-        self.scan_db.add(clouds0)
-        self.local_map.rebuild(self.kf_clouds, np.array(self.kf_poses))
-        self.prev_pose, self.pose = pose0, pose1  # the motion the prediction extrapolates
-        self.prev_mid, self.mid = pose0, pose1
-        self._stamp_before_prev, self.prev_stamp = t0, scan.stamp
-        _, knots, rel = self._predict(scan)
+            _, clouds0 = self._clouds(first, knots0, rel0)
+            self.kf_clouds[0] = clouds0
+            self.local_map.rebuild(self.kf_clouds, np.array(self.kf_poses))
+            self.prev_pose, self.pose = pose0, pose1  # the motion the prediction extrapolates
+            self.prev_mid, self.mid = pose0, pose1
+            self._stamp_before_prev, self.prev_stamp = t0, scan.stamp
+            _, knots, rel = self._predict(scan)
+            _, clouds = self._clouds(scan, knots, rel)
+            result = (clouds, *self._register(clouds, pose1, self.cfg.max_correspondence_m))
+            pose1 = result[1]
+            self._bootstrap_motion = (knots, rel)
         self.prev_pose, self.pose, self.prev_stamp = None, pose0, t0
         self.mid = pose0 @ _motion_at(knots0, rel0, 0.5 * knots0[-1])
-        _, clouds = self._clouds(scan, knots, rel)
-        pose, ratio, fitness, conv, iters = self._register(
-            clouds, pose1, self.cfg.max_correspondence_m
-        )
+        self.scan_db = sc.ScanContextDatabase(self.cfg.scan_context)
+        self.scan_db.add(self.kf_clouds[0])
         self._pending = None
-        self._bootstrap_motion = (knots, rel)
+        clouds, pose, ratio, fitness, conv, iters = result
         return pose, clouds, ratio, fitness, conv, iters
 
     # ---------------------------------------------------------------------------- keyframes
@@ -412,7 +429,7 @@ class LioSlam:
             fitness_m2=fitness,
             converged=conv,
             iterations=iters,
-            n_keyframes=self.graph.n_keyframes,
+            n_keyframes=len(self.kf_poses),
             n_factors=self.graph.n_factors,
             last_optimisation_ms=self.graph.last_update_ms,
             loop_attempts=len(self.loops),
@@ -432,8 +449,14 @@ class LioSlam:
             return
         lap = time.perf_counter()
         k = self._add_keyframe(scan.stamp, pose, delta, clouds)
+        if (
+            self.cfg.use_imu
+            and not self.imu_ready
+            and scan.stamp - self.kf_stamp[0] >= self.cfg.imu_init_s
+        ):
+            self._initialise_imu()
         lap = self._lap("graph", lap)
-        if self.cfg.use_imu and self.cfg.loops:
+        if self.imu_ready and self.cfg.use_imu and self.cfg.loops:
             self._detect_loop(k, scan.stamp, clouds)
             lap = self._lap("loops", lap)
         self.pose = self.kf_poses[k]
@@ -452,6 +475,13 @@ class LioSlam:
     ) -> int:
         pim = None
         guess = KeyframeState(pose, np.zeros(3), np.zeros(3), np.zeros(3))
+        if not self.imu_ready:  # LiDAR only, or the IMU's initialisation: front-end poses
+            self.kf_sweep.append(len(self.sweeps))
+            self.kf_stamp.append(stamp)
+            self.kf_clouds.append(clouds)
+            self.scan_db.add(clouds)
+            self.kf_poses.append(pose)
+            return len(self.kf_poses) - 1
         if self.cfg.use_imu:
             assert self.kf_state is not None and self.imu is not None
             pim = preintegrate(
@@ -470,6 +500,76 @@ class LioSlam:
         self.kf_poses.append(self.kf_state.pose)
         self.kf_poses[k - 1] = self.graph.state(k - 1).pose
         return k
+
+    def _initialise_imu(self) -> None:
+        """LiDAR-inertial initialisation: gravity and the first velocity from the first
+        ``imu_init_s`` of LiDAR odometry, then the graph over the keyframes so far.
+
+        With the LiDAR-odometry poses ``p_i, R_0`` of the sweeps and the IMU preintegrated from
+        the first sweep (zero bias), ``p_i − p_0 − R_0 Δp_0i = δ + v_0 Δt_i + ½ g Δt_i²`` is
+        linear in an offset ``δ``, the first velocity ``v_0`` and gravity ``g`` (in the odometry
+        frame); least squares over the sweeps gives them, and every pose is turned by the
+        rotation that takes ``g`` to −z. ``δ`` takes up the error of the first sweep pair,
+        registered before any motion was known (14 cm along the track on drive 04, which
+        without it tilted ``g`` by 3.5°); the accelerometer's levelling alone was 2° off there
+        (the car accelerates from the first sweep), which the graph then put into the biases.
+        When the odometry was too poor for the fit (``|g|`` more than 5 % from ``gravity``, or
+        ``g`` more than 2° from the accelerometer's mean specific force over the window), the
+        latter levels the poses instead (``init_method``)."""
+        assert self.imu is not None
+        stamps = np.array([r.stamp for r in self.sweeps] + [self.kf_stamp[-1]])
+        poses = [self.kf_poses[r.keyframe] @ r.relative for r in self.sweeps]
+        poses.append(self.kf_poses[-1])
+        t0, p0, r0 = stamps[0], poses[0][:3, 3], poses[0][:3, :3]
+        zero = to_bias(np.zeros(3), np.zeros(3))
+        rows, rhs = [], []
+        for t, pose in zip(stamps[1:], poses[1:], strict=True):
+            dt = t - t0
+            dp = np.asarray(preintegrate(self.params, self.imu, t0, t, zero).deltaPij())
+            rows.append(np.hstack([np.eye(3), dt * np.eye(3), 0.5 * dt**2 * np.eye(3)]))
+            rhs.append(pose[:3, 3] - p0 - r0 @ dp)
+        sol = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+        v0, g = sol[3:6], sol[6:]
+        self.init_gravity_mps2 = float(np.linalg.norm(g))
+        # the accelerometer's mean specific force over the window, in the odometry frame: −g
+        # plus the mean acceleration (the fallback when the LiDAR odometry was too poor)
+        sel = (self.imu.times >= t0) & (self.imu.times <= stamps[-1])
+        rot = np.array(
+            [
+                poses[int(np.searchsorted(stamps, t, side="right")) - 1][:3, :3]
+                for t in self.imu.times[sel]
+            ]
+        )
+        level = -np.einsum("kij,kj->i", rot, self.imu.acc[sel]) / max(int(sel.sum()), 1)
+        cos = float(g @ level) / (np.linalg.norm(g) * np.linalg.norm(level) + 1e-12)
+        tilt_deg = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        plausible = abs(self.init_gravity_mps2 - self.cfg.gravity) < 0.05 * self.cfg.gravity
+        self.init_method = "fit" if plausible and tilt_deg <= 2.0 else "accelerometer"
+        if self.init_method == "accelerometer":
+            g = level
+            v0 = (poses[-1][:3, 3] - poses[0][:3, 3]) / max(stamps[-1] - t0, 1e-3)
+        turn = Rotation.align_vectors([[0.0, 0.0, -1.0]], [g / np.linalg.norm(g)])[0]
+        c = se3.make_pose(turn.as_matrix(), np.zeros(3))
+        self.kf_poses = [c @ p for p in self.kf_poses]
+        self.pose = c @ self.pose if self.pose is not None else None
+        self.prev_pose = c @ self.prev_pose if self.prev_pose is not None else None
+        state = KeyframeState(self.kf_poses[0], turn.apply(v0), np.zeros(3), np.zeros(3))
+        self.graph.add_first(state)
+        self.kf_state = self.graph.state(0)
+        self.imu_ready = True
+        for k in range(1, len(self.kf_poses)):
+            pim = preintegrate(
+                self.params, self.imu, self.kf_stamp[k - 1], self.kf_stamp[k], self.kf_state.bias()
+            )
+            nav = pim.predict(self.kf_state.nav_state(), self.kf_state.bias())
+            guess = KeyframeState(
+                self.kf_poses[k], np.asarray(nav.velocity()), np.zeros(3), np.zeros(3)
+            )
+            odometry = se3.between(self.kf_poses[k - 1], self.kf_poses[k])
+            self.graph.add_keyframe(guess, odometry, self.odometry_noise, pim)
+            self.kf_state = self.graph.state(k)
+        self.kf_poses = list(self.graph.poses())
+        self._loop_closed = True  # rebuild the local map from the new poses
 
     # -------------------------------------------------------------------------------- loops
     def _detect_loop(self, k: int, stamp: float, clouds: FloatArray) -> None:
@@ -500,7 +600,7 @@ class LioSlam:
             sc_time_gap_s=float(gaps[ret.index]) if ret.index >= 0 else 0.0,
             sc_distance_m=float(dist[ret.index]) if ret.index >= 0 else float("inf"),
             time_since_attempt_s=stamp - self.last_attempt_stamp,
-            n_keyframes=self.graph.n_keyframes,
+            n_keyframes=len(self.kf_poses),
             n_factors=self.graph.n_factors,
             loop_attempts=len(self.loops),
             loops_accepted=sum(lp.accepted for lp in self.loops),
@@ -551,49 +651,60 @@ class LioSlam:
         return pose, float(np.mean(dist**2)) if len(dist) else float("inf"), converged
 
     # ------------------------------------------------------------------------------- output
+    def keyframe_poses(self) -> FloatArray:
+        """Keyframe poses (K, 4, 4): the graph's estimates once the IMU is initialised, the
+        front-end's before (and in LiDAR-only odometry)."""
+        if self.imu_ready and self.graph.n_keyframes == len(self.kf_poses):
+            return self.graph.poses()
+        return np.array(self.kf_poses)
+
     def trajectory(self) -> tuple[FloatArray, FloatArray]:
         """Stamps (K,) and poses (K, 4, 4) of every sweep: each keyframe at its optimised pose,
         each other sweep at its keyframe's optimised pose composed with its odometry."""
-        kf = self.graph.poses() if self.graph.n_keyframes else np.array(self.kf_poses)
+        kf = self.keyframe_poses()
         poses = np.array([kf[s.keyframe] @ s.relative for s in self.sweeps])
         return np.array([s.stamp for s in self.sweeps]), poses
 
     def keyframe_table(self) -> list[dict[str, Any]]:
-        """One dict per keyframe: index, sweep, stamp, optimised pose and (with the IMU)
-        velocity and biases."""
-        rows = []
-        for k in range(self.graph.n_keyframes):
-            st = self.graph.state(k)
-            x, y, z = st.pose[:3, 3]
-            q = _quat_xyzw(st.pose)
-            rows.append(
-                {
-                    "keyframe": k,
-                    "sweep": self.kf_sweep[k],
-                    "stamp": self.kf_stamp[k],
-                    "x": x,
-                    "y": y,
-                    "z": z,
-                    "qx": q[0],
-                    "qy": q[1],
-                    "qz": q[2],
-                    "qw": q[3],
-                    "vx": st.velocity[0],
-                    "vy": st.velocity[1],
-                    "vz": st.velocity[2],
-                    "ba_x": st.acc_bias[0],
-                    "ba_y": st.acc_bias[1],
-                    "ba_z": st.acc_bias[2],
-                    "bg_x": st.gyro_bias[0],
-                    "bg_y": st.gyro_bias[1],
-                    "bg_z": st.gyro_bias[2],
-                }
-            )
+        """One dict per keyframe: index, sweep, stamp, pose and (once the IMU is initialised)
+        the optimised velocity and biases (empty before, and in LiDAR-only odometry)."""
+        rows: list[dict[str, Any]] = []
+        for k, pose in enumerate(self.keyframe_poses()):
+            x, y, z = pose[:3, 3]
+            q = _quat_xyzw(pose)
+            row: dict[str, Any] = {
+                "keyframe": k,
+                "sweep": self.kf_sweep[k],
+                "stamp": self.kf_stamp[k],
+                "x": x,
+                "y": y,
+                "z": z,
+                "qx": q[0],
+                "qy": q[1],
+                "qz": q[2],
+                "qw": q[3],
+            }
+            if self.imu_ready:
+                st = self.graph.state(k)
+                row.update(
+                    {
+                        "vx": st.velocity[0],
+                        "vy": st.velocity[1],
+                        "vz": st.velocity[2],
+                        "ba_x": st.acc_bias[0],
+                        "ba_y": st.acc_bias[1],
+                        "ba_z": st.acc_bias[2],
+                        "bg_x": st.gyro_bias[0],
+                        "bg_y": st.gyro_bias[1],
+                        "bg_z": st.gyro_bias[2],
+                    }
+                )
+            rows.append(row)
         return rows
 
     def map_points(self, voxel_m: float = 0.4) -> FloatArray:
         """The map: every keyframe's registration cloud at its optimised pose, voxelised."""
-        poses = self.graph.poses()
+        poses = self.keyframe_poses()
         world = [c @ p[:3, :3].T + p[:3, 3] for c, p in zip(self.kf_clouds, poses, strict=True)]
         return voxel_downsample(np.concatenate(world), voxel_m) if world else np.zeros((0, 3))
 
