@@ -16,6 +16,7 @@ import math
 import types
 import typing
 from collections.abc import Callable
+from enum import Enum
 from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
 
 from adaptive_slam.errors import ConfigError
@@ -96,6 +97,29 @@ def register_domains(cls: type, **spec: Domain) -> None:
 def field_domains(cls: type) -> dict[str, Domain]:
     """The declared domains of ``cls``'s numeric fields."""
     return dict(getattr(cls, _DOMAINS_ATTR, {}))
+
+
+def enum_value(kind: type[Enum], value: Any, key: str) -> str:
+    """``value`` (a member of the choice set ``kind`` or its string) as the member's string;
+    :class:`ConfigError` naming ``key`` and the choices otherwise. Library configs keep the plain
+    string, so that their values print, compare and serialise as before."""
+    try:
+        return str(kind(value).value)
+    except ValueError:
+        choices = ", ".join(repr(m.value) for m in kind)
+        raise ConfigError(f"{key} must be one of {choices}, got {value!r}") from None
+
+
+def check_domains(obj: Any, prefix: str) -> None:
+    """Check every declared domain (:func:`domains`) of the dataclass instance ``obj`` — a list
+    or tuple field item by item — raising :class:`ConfigError` naming ``<prefix>.<field>``: the
+    ``__post_init__`` of a library config calls it, so that a config built in Python is held to
+    the same rules as one composed by Hydra (``trainers.schemas.check_values`` reads the same
+    domains) or built from a mapping (:func:`build_dataclass`)."""
+    for name, domain in field_domains(type(obj)).items():
+        value = getattr(obj, name)
+        for item in value if isinstance(value, list | tuple) else [value]:
+            _check_domain(f"{prefix}.{name}", item, domain)
 
 
 def _check_domain(key: str, value: Any, domain: Domain) -> None:

@@ -60,6 +60,15 @@ from torchrl.envs.utils import step_mdp
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from adaptive_slam.config_build import (
+    NON_NEGATIVE,
+    POSITIVE,
+    UNIT,
+    at_least,
+    check_domains,
+    domains,
+    in_range,
+)
 from adaptive_slam.errors import ConfigError
 
 from .checkpoint import FORMAT_VERSION, capture_rng_state
@@ -80,6 +89,22 @@ TERMINATED_BRANCHES = "terminated_branches"
 OBS_KEYS = ("imu", "imu_mask", "context", "recurrent_state_h", "recurrent_state_c", "is_init")
 
 
+@domains(
+    gamma=UNIT,
+    lmbda=UNIT,
+    clip_epsilon=POSITIVE,
+    entropy_coef=NON_NEGATIVE,
+    critic_coef=NON_NEGATIVE,
+    max_grad_norm=POSITIVE,
+    lr=POSITIVE,
+    minibatch_size=at_least(1),
+    epochs=at_least(1),
+    frames_per_batch=at_least(1),
+    d_model=at_least(1),
+    n_heads=at_least(1),
+    num_threads=in_range(-1024, 1024),
+    bias_loss_coef=NON_NEGATIVE,
+)
 @dataclass
 class PpoConfig:
     """Hyper-parameters of :class:`PpoTrainer` (the paper's values by default).
@@ -115,9 +140,7 @@ class PpoConfig:
     bias_loss_coef: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("minibatch_size", "epochs", "frames_per_batch", "d_model", "n_heads"):
-            if int(getattr(self, name)) < 1:
-                raise ConfigError(f"ppo.{name} must be >= 1, got {getattr(self, name)}")
+        check_domains(self, "ppo")
         if self.d_model % self.n_heads:
             raise ConfigError(
                 f"ppo.d_model ({self.d_model}) must be divisible by ppo.n_heads ({self.n_heads})"

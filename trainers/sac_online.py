@@ -39,7 +39,7 @@ from dataclasses import asdict, dataclass
 from enum import Enum
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
@@ -60,6 +60,17 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import step_mdp
 from torchrl.objectives import SACLoss, SoftUpdate
 
+from adaptive_slam.config_build import (
+    NON_NEGATIVE,
+    POSITIVE,
+    UNIT,
+    UNIT_OPEN_LOW,
+    at_least,
+    check_domains,
+    domains,
+    enum_value,
+    in_range,
+)
 from adaptive_slam.errors import ConfigError
 
 from .checkpoint import (
@@ -74,7 +85,7 @@ from .sac_fast import PlainSacLoss
 from .scaffold import TrainerScaffold
 from .signals import StopOnSignal
 
-__all__ = ["Network", "OnlineSacTrainer", "SacConfig"]
+__all__ = ["Learner", "Network", "OnlineSacTrainer", "SacConfig", "WarmStartAction"]
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +112,22 @@ TOKEN_TRANSITION_KEYS: tuple[Any, ...] = (
 )
 
 
+class Learner(str, Enum):
+    """Where SAC's gradient steps run (``SacConfig.learner``): after each scan in the acting
+    thread (deterministic), or in a background thread (asynchronous, as deployed)."""
+
+    inline = "inline"
+    thread = "thread"
+
+
+class WarmStartAction(str, Enum):
+    """What acts during SAC's warm start (``SacConfig.warm_start_action``): the policy (the
+    paper) or the zero action (the parameters stay put)."""
+
+    policy = "policy"
+    zero = "zero"
+
+
 class Network(str, Enum):
     """SAC's networks (``SacConfig.network``): the paper's MLPs on the flat observation, or the
     shared temporal encoder on the IMU tokens and the context."""
@@ -122,6 +149,26 @@ BATCH_KEYS: tuple[Any, ...] = (
 _STATS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
 
 
+@domains(
+    batch_size=at_least(1),
+    buffer_size=at_least(1),
+    actor_lr=POSITIVE,
+    critic_lr=POSITIVE,
+    alpha_lr=POSITIVE,
+    gamma=UNIT,
+    tau=UNIT_OPEN_LOW,
+    init_alpha=POSITIVE,
+    hidden=at_least(1),
+    utd_ratio=NON_NEGATIVE,
+    publish_every=at_least(1),
+    warm_start_steps=NON_NEGATIVE,
+    learning_starts=at_least(1),
+    random_steps=NON_NEGATIVE,
+    checkpoint_every=NON_NEGATIVE,
+    num_threads=in_range(-1024, 1024),
+    d_model=at_least(1),
+    n_heads=at_least(1),
+)
 @dataclass
 class SacConfig:
     """Hyper-parameters of :class:`OnlineSacTrainer` (network sizes come from the env's specs).
@@ -156,10 +203,10 @@ class SacConfig:
     target_entropy: float | str = "auto"
     hidden: tuple[int, ...] = (256, 256)
     utd_ratio: float = 10.0
-    learner: Literal["inline", "thread"] = "inline"
+    learner: Learner | str = Learner.inline
     publish_every: int = 1
     warm_start_steps: int = 50
-    warm_start_action: Literal["policy", "zero"] = "policy"
+    warm_start_action: WarmStartAction | str = WarmStartAction.policy
     learning_starts: int = 10
     random_steps: int = 0
     deterministic_eval: bool = False
@@ -173,37 +220,17 @@ class SacConfig:
     n_heads: int = 4
 
     def __post_init__(self) -> None:
-        try:
-            self.network = Network(self.network).value
-        except ValueError:
-            choices = ", ".join(repr(n.value) for n in Network)
-            raise ConfigError(
-                f"sac.network must be one of {choices}, got {self.network!r}"
-            ) from None
-        if self.d_model < 1 or self.n_heads < 1 or self.d_model % self.n_heads:
-            raise ConfigError(
-                f"sac.d_model ({self.d_model}) must be a positive multiple of sac.n_heads "
-                f"({self.n_heads})"
-            )
-        if self.learner not in ("inline", "thread"):
-            raise ConfigError(f"sac.learner must be 'inline' or 'thread', got {self.learner!r}")
-        for name in ("batch_size", "buffer_size", "publish_every"):
-            if int(getattr(self, name)) < 1:
-                raise ConfigError(f"sac.{name} must be >= 1, got {getattr(self, name)}")
-        if self.warm_start_action not in ("policy", "zero"):
-            raise ConfigError(
-                f"sac.warm_start_action must be 'policy' or 'zero', got {self.warm_start_action!r}"
-            )
-        if self.learning_starts < 1:
-            raise ConfigError(f"sac.learning_starts must be >= 1, got {self.learning_starts}")
-        for name in ("warm_start_steps", "random_steps", "checkpoint_every"):
-            if int(getattr(self, name)) < 0:
-                raise ConfigError(f"sac.{name} must be >= 0, got {getattr(self, name)}")
-        if self.utd_ratio < 0:
-            raise ConfigError(f"sac.utd_ratio must be >= 0, got {self.utd_ratio}")
-        if not 0.0 < self.tau <= 1.0:
-            raise ConfigError(f"sac.tau must be in (0, 1], got {self.tau}")
+        self.learner = enum_value(Learner, self.learner, "sac.learner")
+        self.warm_start_action = enum_value(
+            WarmStartAction, self.warm_start_action, "sac.warm_start_action"
+        )
+        self.network = enum_value(Network, self.network, "sac.network")
         self.hidden = tuple(int(h) for h in self.hidden)
+        check_domains(self, "sac")
+        if self.d_model % self.n_heads:
+            raise ConfigError(
+                f"sac.d_model ({self.d_model}) must be divisible by sac.n_heads ({self.n_heads})"
+            )
 
     def target_entropy_value(self) -> float | str:
         """``"auto"`` or the target entropy as a float."""

@@ -1,12 +1,19 @@
 """Dataclass schemas of the ``adaptive-slam train`` config tree, stored in Hydra's ConfigStore.
 
+Where an option builds a library dataclass (the rewards' ``RewardConfig`` /
+``KeyframeRewardConfig``, the controllers' ``SacConfig`` / ``PpoConfig`` / ``StaticConfig``), the
+schema is made from that dataclass (:func:`schema_of`): the same fields, types, defaults and
+numeric domains (``config_build.domains``), so every setting has one source and the YAML states
+only what differs from it. The env, trainer and logger nodes build functions, whose schemas are
+written here.
+
 Every option of a group starts its defaults list with its schema (``controller/sac.yaml`` →
 ``/controller/sac_schema@controller``), so OmegaConf checks each key and type while Hydra merges
 the files and the command line: a misspelt key (``controller.algorithm.batchsize=8``) or a wrong
 type (``trainer.total_steps=many``) stops ``adaptive-slam train`` before any work, with a message
-naming the full key. Fields are :data:`~omegaconf.MISSING` where the YAML must give the value, so
-each YAML file shows every setting of its option. :func:`check_keys` catches what the merge lets
-through (keys added with ``+key=value``).
+naming the full key. In the hand-written schemas (env, trainer, logger), fields are
+:data:`~omegaconf.MISSING` where the YAML must give the value. :func:`check_keys` catches what the
+merge lets through (keys added with ``+key=value``).
 
 Choices are enums, so that a wrong choice is refused at compose time too. Network sizes are not
 here: the trainers read them from the env's specs at build time (``_partial_: true`` nodes).
@@ -19,27 +26,35 @@ finite; :func:`check_values` refuses a value outside it naming the dotted key
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 import operator
+import types
+import typing
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
+from typing import Any, get_args, get_origin
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from adaptive_slam.config_build import Domain, field_domains
+from adaptive_slam.envs.keyframe_gate import KeyframeRewardConfig
 from adaptive_slam.envs.param_adapt import Context, PoseObs
+from adaptive_slam.envs.reward import RewardConfig
 from adaptive_slam.errors import ConfigError
 
-from .sac_online import Network
+from .ppo import PpoConfig
+from .sac_online import SacConfig
+from .static import StaticConfig
 
 __all__ = [
     "Context",
     "CsvLoggerSchema",
     "KeyframeEnvSchema",
     "KeyframeRewardSchema",
-    "Learner",
     "OnlineTrainerSchema",
     "ParamEnvSchema",
     "PoseObs",
@@ -53,12 +68,12 @@ __all__ = [
     "SharedTemporalEncoderSchema",
     "StaticAlgorithmSchema",
     "StaticControllerSchema",
-    "TimeSource",
     "TrainSchema",
     "check_keys",
     "check_values",
     "num",
     "register_configs",
+    "schema_of",
 ]
 
 
@@ -77,26 +92,70 @@ def num(
     return field(default=default, metadata={"domain": domain})
 
 
+def _schema_type(hint: Any) -> Any:
+    """An OmegaConf-compatible type for a library field's type hint: a choice set's Enum for
+    ``Enum | str``, ``list`` for a tuple, ``Any`` for another union (``float | str``)."""
+    origin = get_origin(hint)
+    if origin is typing.Union or origin is types.UnionType:
+        args = [a for a in get_args(hint) if a is not type(None)]
+        optional = len(args) < len(get_args(hint))
+        enums = [a for a in args if isinstance(a, type) and issubclass(a, Enum)]
+        inner = _schema_type(args[0]) if len(args) == 1 else (enums[0] if enums else Any)
+        return typing.Optional[inner] if optional and inner is not Any else inner  # noqa: UP045
+    if origin is tuple:
+        item = _schema_type(get_args(hint)[0]) if get_args(hint) else Any
+        return list[item]  # type: ignore[valid-type]
+    if origin is typing.Literal:
+        return str
+    return hint
+
+
+def schema_of(cls: type, name: str, exclude: tuple[str, ...] = ()) -> type:
+    """The Hydra schema of the library dataclass ``cls``, made from it: ``_target_`` (``cls``)
+    and every field but ``exclude`` (given at build time) with its type
+    (:func:`_schema_type`), default and declared domain, so that the YAML, the schema and the
+    code cannot disagree about a setting."""
+    hints = typing.get_type_hints(cls)
+    declared = field_domains(cls)
+    target = f"{cls.__module__}.{cls.__qualname__}"
+    specs: list[tuple[str, Any, Any]] = [("_target_", str, field(default=target))]
+    for f in dataclasses.fields(cls):
+        if f.name in exclude:
+            continue
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = MISSING
+        if isinstance(default, tuple):
+            default = list(default)
+        # the declared domain (config_build.domains) in num()'s form, read by check_values
+        meta = {"domain": _bounds(declared[f.name])} if f.name in declared else {}
+        if isinstance(default, list | dict):
+            spec = field(default_factory=functools.partial(copy.copy, default), metadata=meta)
+        else:
+            spec = field(default=default, metadata=meta)
+        specs.append((f.name, _schema_type(hints[f.name]), spec))
+    schema = dataclasses.make_dataclass(name, specs)
+    schema.__doc__ = f"Made from :class:`{target}` (:func:`schema_of`)."
+    return schema
+
+
+def _bounds(domain: Domain) -> dict[str, Any]:
+    """A :class:`~adaptive_slam.config_build.Domain` as :func:`num`'s bounds."""
+    bounds: dict[str, Any] = {"ge": None, "gt": None, "le": None, "lt": None, "inf_ok": False}
+    bounds["gt" if domain.low_open else "ge"] = domain.low
+    bounds["lt" if domain.high_open else "le"] = domain.high
+    return bounds
+
+
 _BOUNDS = (
     ("ge", ">=", operator.ge),
     ("gt", ">", operator.gt),
     ("le", "<=", operator.le),
     ("lt", "<", operator.lt),
 )
-
-
-class TimeSource(str, Enum):
-    """Where the reward's ICP time T comes from (``RewardConfig.time_source``)."""
-
-    wall = "wall"
-    compute_cost = "compute_cost"
-
-
-class Learner(str, Enum):
-    """Where SAC's gradient steps run (``SacConfig.learner``)."""
-
-    inline = "inline"
-    thread = "thread"
 
 
 # --- env/ ---------------------------------------------------------------------------------------
@@ -159,90 +218,29 @@ class RaceEnvSchema:
 
 
 # --- reward/ ------------------------------------------------------------------------------------
-@dataclass
-class RacingRewardSchema:
-    """``reward/racing``, ``reward/slam2d``: :class:`adaptive_slam.envs.reward.RewardConfig`."""
-
-    _target_: str = "adaptive_slam.envs.reward.RewardConfig"
-    w_res: float = num()
-    icp_budget_ms: float = num()
-    k_icp: float = num()
-    n_low: float = num(ge=0)
-    p_low: float = num()
-    time_source: TimeSource = MISSING
-    cost_to_ms: float = num(ge=0)
-    clip: float = num(gt=0)
-
-
-@dataclass
-class KeyframeRewardSchema:
-    """``reward/keyframe``: :class:`adaptive_slam.envs.keyframe_gate.KeyframeRewardConfig`."""
-
-    _target_: str = "adaptive_slam.envs.keyframe_gate.KeyframeRewardConfig"
-    alpha1: float = MISSING
-    alpha2: float = MISSING
-    alpha3: float = MISSING
-    alpha4: float = MISSING
-    closure_reward: float = MISSING
-    beta: float = MISSING
-    keyframes_per_m: float | None = MISSING
-    over_budget_penalty: float = MISSING
-    r_max: float | None = MISSING
+#: ``reward/racing``, ``reward/slam2d``: made from :class:`~adaptive_slam.envs.reward.RewardConfig`.
+RacingRewardSchema = schema_of(RewardConfig, "RacingRewardSchema")
+#: ``reward/keyframe``: made from :class:`~adaptive_slam.envs.keyframe_gate.KeyframeRewardConfig`.
+KeyframeRewardSchema = schema_of(KeyframeRewardConfig, "KeyframeRewardSchema")
 
 
 # --- controller/ --------------------------------------------------------------------------------
-@dataclass
-class SacAlgorithmSchema:
-    """SAC's hyper-parameters: :class:`adaptive_slam.trainers.sac_online.SacConfig` less the run's
-    ``seed`` / ``device`` (top level) and ``checkpoint_every`` / ``num_threads`` (trainer)."""
-
-    _target_: str = "adaptive_slam.trainers.sac_online.SacConfig"
-    batch_size: int = num(ge=1)
-    buffer_size: int = num(ge=1)
-    actor_lr: float = num(gt=0)
-    critic_lr: float = num(gt=0)
-    alpha_lr: float = num(gt=0)
-    gamma: float = num(ge=0, le=1)
-    tau: float = num(gt=0, le=1)
-    init_alpha: float = num(gt=0)
-    target_entropy: str = MISSING  # "auto" or a number
-    hidden: list[int] = num(ge=1)
-    utd_ratio: float = num(ge=0)
-    learner: Learner = MISSING
-    publish_every: int = num(ge=1)
-    warm_start_steps: int = num(ge=0)
-    warm_start_action: str = MISSING
-    learning_starts: int = num(ge=1)
-    random_steps: int = num(ge=0)
-    deterministic_eval: bool = MISSING
-    loss_function: str = MISSING
-    network: Network = Network.mlp
-    d_model: int = num(64, ge=1)
-    n_heads: int = num(4, ge=1)
-
-
-@dataclass
-class PpoAlgorithmSchema:
-    """PPO's hyper-parameters: :class:`adaptive_slam.trainers.ppo.PpoConfig` less the run's
-    ``seed`` / ``device`` (top level) and ``num_threads`` (trainer); ``d_model`` / ``n_heads``
-    interpolate the ``encoder`` group."""
-
-    _target_: str = "adaptive_slam.trainers.ppo.PpoConfig"
-    gamma: float = num(ge=0, le=1)
-    lmbda: float = num(ge=0, le=1)
-    clip_epsilon: float = num(gt=0)
-    entropy_coef: float = num(ge=0)
-    critic_coef: float = num(ge=0)
-    max_grad_norm: float = num(gt=0)
-    lr: float = num(gt=0)
-    minibatch_size: int = num(ge=1)
-    epochs: int = num(ge=1)
-    frames_per_batch: int = num(ge=1)
-    loss_critic_type: str = MISSING
-    normalize_advantage: bool = MISSING
-    d_model: int = num(ge=1)
-    n_heads: int = num(ge=1)
-    bias_loss_coef: float = num(ge=0)
+#: SAC's hyper-parameters, made from :class:`~adaptive_slam.trainers.sac_online.SacConfig`, less the
+#: run's ``seed`` / ``device`` (top level) and ``checkpoint_every`` / ``num_threads`` (trainer).
+SacAlgorithmSchema = schema_of(
+    SacConfig, "SacAlgorithmSchema", exclude=("seed", "device", "checkpoint_every", "num_threads")
+)
+#: PPO's hyper-parameters, made from :class:`~adaptive_slam.trainers.ppo.PpoConfig`, less the run's
+#: ``seed`` / ``device`` and the trainer's ``num_threads``; ``controller/ppo.yaml`` interpolates
+#: ``d_model`` / ``n_heads`` from the ``encoder`` group.
+PpoAlgorithmSchema = schema_of(
+    PpoConfig, "PpoAlgorithmSchema", exclude=("seed", "device", "num_threads")
+)
+#: The static controller's config, made from :class:`~adaptive_slam.trainers.static.StaticConfig`
+#: (no hyper-parameters: the run's ``seed`` / ``device`` and the trainer's ``num_threads``).
+StaticAlgorithmSchema = schema_of(
+    StaticConfig, "StaticAlgorithmSchema", exclude=("seed", "device", "num_threads")
+)
 
 
 @dataclass
@@ -251,15 +249,7 @@ class SacControllerSchema:
 
     name: str = MISSING
     context: Context = MISSING
-    algorithm: SacAlgorithmSchema = field(default_factory=SacAlgorithmSchema)
-
-
-@dataclass
-class StaticAlgorithmSchema:
-    """The static controller's config: :class:`adaptive_slam.trainers.static.StaticConfig` (no
-    hyper-parameters; the run's ``seed`` / ``device`` and the trainer's ``num_threads``)."""
-
-    _target_: str = "adaptive_slam.trainers.static.StaticConfig"
+    algorithm: Any = field(default_factory=SacAlgorithmSchema)
 
 
 @dataclass
@@ -268,7 +258,7 @@ class StaticControllerSchema:
 
     name: str = MISSING
     context: Context = MISSING
-    algorithm: StaticAlgorithmSchema = field(default_factory=StaticAlgorithmSchema)
+    algorithm: Any = field(default_factory=StaticAlgorithmSchema)
 
 
 @dataclass
@@ -277,7 +267,7 @@ class PpoControllerSchema:
 
     name: str = MISSING
     context: Context = MISSING
-    algorithm: PpoAlgorithmSchema = field(default_factory=PpoAlgorithmSchema)
+    algorithm: Any = field(default_factory=PpoAlgorithmSchema)
 
 
 # --- encoder/ -----------------------------------------------------------------------------------

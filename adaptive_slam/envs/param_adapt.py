@@ -45,6 +45,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from adaptive_slam.config_build import enum_value
 from adaptive_slam.envs.reward import TERM_KEYS, RewardConfig, racing_reward
 from adaptive_slam.envs.sources import ScanSource
 from adaptive_slam.errors import ConfigError
@@ -71,16 +72,6 @@ class PoseObs(str, Enum):
     increment = "increment"
     velocity = "velocity"
     none = "none"
-
-
-def enum_value(kind: type[Enum], value: Any, key: str) -> str:
-    """``value`` (a member or its string) as the member's string; :class:`ConfigError` naming
-    ``key`` and the choices otherwise."""
-    try:
-        return str(kind(value).value)
-    except ValueError:
-        choices = ", ".join(repr(m.value) for m in kind)
-        raise ConfigError(f"{key} must be one of {choices}, got {value!r}") from None
 
 
 @runtime_checkable
@@ -147,9 +138,10 @@ class ParamAdaptEnv(EnvBase):
     first pose before the position error is taken (a 2D SLAM starts at its own origin); SE(3)
     sources give ground truth in the estimate's frame.
 
-    Specs: ``observation`` (pose_dim·[pose_obs ≠ none] + score_dim + n_params·[include]) float32,
-    with ``imu_window`` also ``imu`` (imu_window, 6), ``imu_mask`` (imu_window,) bool and
-    ``context`` (score_dim + n_params), ``action`` in [−1, 1]^n_params, ``reward`` (1,),
+    Specs: ``observation`` (pose_dim·[pose_obs ≠ none] + score_dim + n_extra + n_params·[include])
+    float32, with ``imu_window`` also ``imu`` (imu_window, 6), ``imu_mask`` (imu_window,) bool
+    and ``context`` (score_dim + n_extra + n_params; n_extra = len(extra_context), the scalar
+    stats appended to the score), ``action`` in [−1, 1]^n_params, ``reward`` (1,),
     ``done`` / ``terminated`` / ``truncated`` (1,) bool, and with ``info_keys`` the
     :data:`INFO_KEYS` scalars under ``"info"``.
     """
@@ -172,6 +164,7 @@ class ParamAdaptEnv(EnvBase):
         device: str | torch.device = "cpu",
         fail_threshold_m: float | None = None,
         imu_window: int | None = None,
+        extra_context: Sequence[str] = (),
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([]))
         # evaluation protocol only: an episode (a lap) whose ground-truth position error exceeds
@@ -187,6 +180,11 @@ class ParamAdaptEnv(EnvBase):
             if not isinstance(source, ImuWindowSource):
                 raise ConfigError(f"imu_window: the scan source {type(source).__name__} has no IMU")
         self.imu_window = imu_window
+        # scalar stats of the pipeline appended to the score in the state (ground-truth-free
+        # signals such as the race env's along-track checks; NaN, "not available yet", reads 0)
+        self.extra_context = tuple(str(k) for k in extra_context)
+        if len(set(self.extra_context)) != len(self.extra_context):
+            raise ConfigError(f"extra_context must be distinct, got {list(self.extra_context)}")
         self.pipeline_factory = pipeline_factory
         self.source = source
         self.reward_config = reward or RewardConfig()
@@ -214,7 +212,7 @@ class ParamAdaptEnv(EnvBase):
         self._prev_pose: Any = None
         self._prev_time: float | None = None
         self._pose_feature = np.zeros(self._pose_feature_dim)
-        self._score = np.zeros(self.score_dim)
+        self._score = np.zeros(self._state_score_dim)
         self._imu_time: float | None = None  # the end of the last IMU window
         self._imu_tokens = np.zeros((imu_window or 0, IMU_TOKEN_DIM))
         self._imu_valid = np.zeros(imu_window or 0, dtype=bool)
@@ -267,10 +265,15 @@ class ParamAdaptEnv(EnvBase):
         return 0 if self.pose_obs == "none" else self.pose_dim
 
     @property
+    def _state_score_dim(self) -> int:
+        """The score's entries in the state: the pipeline's score and the ``extra_context``."""
+        return self.score_dim + len(self.extra_context)
+
+    @property
     def obs_dim(self) -> int:
         """Length of the ``observation`` vector."""
         n_params = len(self.param_specs) if self.include_params_in_obs else 0
-        return self._pose_feature_dim + self.score_dim + n_params
+        return self._pose_feature_dim + self._state_score_dim + n_params
 
     def _make_specs(self) -> None:
         dev = self.device
@@ -285,7 +288,9 @@ class ParamAdaptEnv(EnvBase):
                 n=2, shape=(self.imu_window,), dtype=torch.bool, device=dev
             )
             obs["context"] = Unbounded(
-                shape=(self.score_dim + len(self.param_specs),), dtype=torch.float32, device=dev
+                shape=(self._state_score_dim + len(self.param_specs),),
+                dtype=torch.float32,
+                device=dev,
             )
         if self.info_keys:
             obs["info"] = Composite(
@@ -322,7 +327,7 @@ class ParamAdaptEnv(EnvBase):
         self._episode_steps = 0
         self._prev_stats = None
         self._pose_feature = np.zeros(self._pose_feature_dim)
-        self._score = np.zeros(self.score_dim)
+        self._score = np.zeros(self._state_score_dim)
         scan, info = first
         result = self.pipeline.step(scan)
         self._prev_pose = result.pose
@@ -445,7 +450,15 @@ class ParamAdaptEnv(EnvBase):
                 f"stats[{key!r}] has shape {score.shape}; the pipeline declares "
                 f"score_dim={self.score_dim}"
             )
-        return score
+        if not self.extra_context:
+            return score
+        extra = np.zeros(len(self.extra_context))
+        for i, name in enumerate(self.extra_context):
+            if name not in stats:
+                raise ConfigError(f"extra_context: the pipeline's stats lack {name!r}")
+            value = float(stats[name])
+            extra[i] = value if np.isfinite(value) else 0.0
+        return np.concatenate([score, extra])
 
     def _update_state(self, result: StepResult, info: dict[str, Any]) -> None:
         self._score = self._read_score(result.stats)

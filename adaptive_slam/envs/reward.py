@@ -14,13 +14,29 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from enum import Enum
+from typing import Any
 
 import numpy as np
 
+from adaptive_slam.config_build import (
+    FINITE,
+    NON_NEGATIVE,
+    POSITIVE,
+    check_domains,
+    domains,
+    enum_value,
+)
 from adaptive_slam.errors import ConfigError
 
-TimeSource = Literal["wall", "compute_cost"]
+
+class TimeSource(str, Enum):
+    """Where the reward's ICP time T comes from: the measured ``icp_time_ms`` (``wall``) or the
+    pipeline's compute-cost model (``compute_cost``)."""
+
+    wall = "wall"
+    compute_cost = "compute_cost"
+
 
 #: Keys of the terms record of :func:`racing_reward`, in order.
 TERM_KEYS: tuple[str, ...] = (
@@ -36,6 +52,15 @@ TERM_KEYS: tuple[str, ...] = (
 )
 
 
+@domains(
+    w_res=FINITE,
+    icp_budget_ms=FINITE,
+    k_icp=FINITE,
+    n_low=NON_NEGATIVE,
+    p_low=FINITE,
+    cost_to_ms=NON_NEGATIVE,
+    clip=POSITIVE,
+)
 @dataclass(frozen=True)
 class RewardConfig:
     """Weights and constants of :func:`racing_reward`.
@@ -55,25 +80,14 @@ class RewardConfig:
     k_icp: float = 0.005
     n_low: float = 100.0
     p_low: float = 0.5
-    time_source: TimeSource = "compute_cost"
+    time_source: TimeSource | str = TimeSource.compute_cost
     cost_to_ms: float = 1.0
     clip: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.time_source not in ("wall", "compute_cost"):
-            raise ConfigError(
-                f"reward.time_source must be 'wall' or 'compute_cost', got {self.time_source!r}"
-            )
-        for key in ("w_res", "icp_budget_ms", "k_icp", "n_low", "p_low", "cost_to_ms", "clip"):
-            value = getattr(self, key)
-            if not math.isfinite(value):
-                raise ConfigError(f"reward.{key} must be finite, got {value}")
-        if self.cost_to_ms < 0:
-            raise ConfigError(f"reward.cost_to_ms must be >= 0, got {self.cost_to_ms}")
-        if self.clip <= 0:
-            raise ConfigError(f"reward.clip must be > 0, got {self.clip}")
-        if self.n_low < 0:
-            raise ConfigError(f"reward.n_low must be >= 0, got {self.n_low}")
+        source = enum_value(TimeSource, self.time_source, "reward.time_source")
+        object.__setattr__(self, "time_source", source)
+        check_domains(self, "reward")
 
 
 def _finite(value: Any) -> bool:

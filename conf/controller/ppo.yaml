@@ -1,6 +1,10 @@
 # @package _global_
-# The multitask paper's controller: PPO on Bernoulli keyframe / loop-trigger heads over the shared
-# temporal encoder (sizes in the encoder group). Env: slam2d_keyframe. Brings trainer=ppo.
+# The multitask paper's controller: PPO on the shared temporal encoder (sizes in the encoder
+# group) — Bernoulli keyframe / loop-trigger heads on env=slam2d_keyframe, a Gaussian head
+# (incremental parameter updates) on env=race. Brings trainer=ppo. Its hyper-parameters are
+# adaptive_slam.trainers.ppo.PpoConfig's defaults, the paper's (γ 0.99, λ 0.95, clip 0.2, entropy
+# 0.01, gradient clip 1, Adam 3e-4 annealed to 0, minibatch 32, 10 epochs, Huber value loss,
+# normalised advantages; rollout length 256); change one as controller.algorithm.KEY=VALUE.
 defaults:
   - /controller/ppo_schema@controller
   - _self_
@@ -8,21 +12,7 @@ defaults:
 
 controller:
   name: ppo
-  context: constrainability      # not read by the keyframe env
+  context: constrainability      # the race env's score (the keyframe env has none)
   algorithm:
-    _target_: adaptive_slam.trainers.ppo.PpoConfig
-    gamma: 0.99
-    lmbda: 0.95
-    clip_epsilon: 0.2
-    entropy_coef: 0.01
-    critic_coef: 1.0
-    max_grad_norm: 1.0
-    lr: 3.0e-4                   # Adam, annealed linearly to 0 over the run
-    minibatch_size: 32
-    epochs: 10
-    frames_per_batch: 256        # the rollout length L of a batch
-    loss_critic_type: smooth_l1  # Huber
-    normalize_advantage: true
     d_model: ${encoder.d_model}
     n_heads: ${encoder.n_heads}
-    bias_loss_coef: 0.0          # stays 0 on the 2D SLAM: its motion tokens carry no IMU bias

@@ -9,12 +9,8 @@ defaults:
   - racing_schema
   - _self_
 
-_target_: adaptive_slam.envs.reward.RewardConfig
-w_res: 1.0
+# What differs from RewardConfig's defaults (reward/racing.yaml):
 icp_budget_ms: 0.5
 k_icp: 0.2
 n_low: 50.0                  # a 2D scan has ~360 points
-p_low: 0.5
-time_source: compute_cost
 cost_to_ms: 6.5e-4           # ms per point-iteration (Slam2D's compute_cost), fitted on the hallway
-clip: 1.0
