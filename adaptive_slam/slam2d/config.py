@@ -193,6 +193,7 @@ class TrackingConfig:
     window_theta_rad=POSITIVE,
     min_inlier_ratio=UNIT,
     min_correlative_score=UNIT,
+    ambiguity_ratio=UNIT,
     attempt_every=at_least(1),
     max_correction_m=NON_NEGATIVE,
     correction_m_per_m=NON_NEGATIVE,
@@ -212,13 +213,15 @@ class LoopClosureConfig:
     neighbours on each side, and accepted when the inlier ratio reaches ``min_inlier_ratio`` and the
     correction it implies (measured relative pose against the current estimate) stays within
     ``max_correction_m + correction_m_per_m·d`` and ``max_correction_rad + correction_rad_per_m·d``
-    for a path of d metres between the two keyframes — with ``tracking.use_odometry``,
-    ``odometry_correction_m_per_m`` in place of ``correction_m_per_m`` (``None``: the same): with
-    wheel odometry the tracker drifts far less (Intel raw log without closures: 0.5 % of the path
-    at the median, 1.6 % at most), and a wider gate lets a closure one corridor bay off through
-    (Intel: 1.2–1.7 m corrections over 36–41 m of path, the whole relations spread). After
-    optimisation, a closure whose edge the
-    graph still violates by more than ``max_residual_m`` / ``max_residual_rad`` is removed again. At
+    for a path of d metres between the two keyframes; with ``ambiguity_ratio``, a candidate
+    whose correlative search also finds a distinct peak (0.5 m or 0.1 rad away) scoring at least
+    that share of the best is ambiguous and rejected (``n_loop_ambiguous``). With
+    ``tracking.use_odometry``, ``odometry_correction_m_per_m`` replaces ``correction_m_per_m``
+    (``None``: the same): with wheel odometry the tracker drifts far less (Intel raw log without
+    closures: 0.5 % of the path at the median, 1.6 % at most), and a wider gate lets a closure
+    one corridor bay off through (Intel: 1.2–1.7 m corrections over 36–41 m of path, the whole
+    relations spread). After optimisation, a closure whose edge the graph still violates by more
+    than ``max_residual_m`` / ``max_residual_rad`` is removed again. At
     most one closure is attempted every ``attempt_every`` keyframes. With ``track_loop_submaps``,
     scan-to-map tracking also aligns to the verification submap of every closure whose new keyframe
     is still among the local map's keyframes: on a revisit the scan sees what those old keyframes
@@ -235,6 +238,7 @@ class LoopClosureConfig:
     window_theta_rad: float = 0.5
     min_inlier_ratio: float = 0.85
     min_correlative_score: float = 0.5
+    ambiguity_ratio: float | None = None
     attempt_every: int = 3
     max_correction_m: float = 0.3
     correction_m_per_m: float = 0.05

@@ -95,6 +95,16 @@ class LoopCloser:
         coarse = correlative_match(src, grid, initial, opts, min_score=lc.min_correlative_score)
         if coarse.score < lc.min_correlative_score:
             return None
+        if lc.ambiguity_ratio is not None:
+            # a second distinct peak nearly as good (a corridor one bay on): the place is
+            # ambiguous, and a closure there may be a bay off
+            floor = lc.ambiguity_ratio * coarse.score
+            rival = correlative_match(
+                src, grid, initial, opts, min_score=floor, exclude=[coarse.transform]
+            )
+            if rival.score >= floor and rival.score > 0:
+                self.counters["n_loop_ambiguous"] += 1
+                return None
         target = TargetCloud(submap, t.icp.normal_neighbours)
         icp = register(points, target, coarse.transform, variant=t.variant, options=t.icp)
         if not icp.success:

@@ -99,6 +99,7 @@ class Slam2D:
             "n_loop_closures": 0,
             "n_loop_rejected": 0,
             "n_loop_pruned": 0,
+            "n_loop_ambiguous": 0,
             "n_revision_checks": 0,
             "n_revisions": 0,
             "n_wheel_edges": 0,

@@ -108,6 +108,7 @@ def run_slam2d(
         "n_loop_attempts": c["n_loop_attempts"],
         "n_loop_closures": c["n_loop_closures"],
         "n_revisions": c["n_revisions"],
+        "n_loop_ambiguous": c["n_loop_ambiguous"],
         "use_odometry": config.tracking.use_odometry,
         "n_wheel_edges": c["n_wheel_edges"],
         "n_wheel_slips": c["n_wheel_slips"],
