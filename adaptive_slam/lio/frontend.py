@@ -66,15 +66,29 @@ def registration_cloud(
     motion: tuple[FloatArray, FloatArray],
     features: FeatureConfig | None,
     voxel_m: float,
+    max_columns: int | None = None,
 ) -> FloatArray:
     """The cloud a sweep is aligned with and the map is made of (sensor frame at the sweep
     start): its LOAM-style edge and planar features (``None``: every point), de-skewed with
     ``motion`` (knot times, relative poses; see :func:`deskew`) and voxelised at ``voxel_m``.
 
+    ``max_columns``: a sweep that knows its columns and has more than that keeps every k-th
+    column, k = ⌊columns / max_columns⌋, before anything else (features on the thinned rings:
+    a k times coarser column step, which the 0.5 m voxels do not resolve within ~80 m at 1024
+    columns and k = 2; it halves the feature and de-skew cost). Other sweeps keep every point.
+
     Features are taken on the sweep as delivered, before de-skewing, so that only the kept
     points are de-skewed: LOAM's smoothness sums ``X_j − X_i`` over a window symmetric about
     the point, in which the distortion (a shift growing linearly with the column, ≈ 1.4 mm a
     column at 14 m/s) cancels to first order."""
+    stride = 1
+    if max_columns is not None and scan.column is not None and len(scan):
+        stride = max(int(scan.column.max() + 1) // int(max_columns), 1)
+    if stride > 1 and scan.column is not None:
+        keep_col = scan.column % stride == 0
+        scan = scan.select(keep_col)
+        assert scan.column is not None
+        scan.column = (scan.column // stride).astype(np.int32)
     points, times = scan.points, scan.times
     if features is not None:
         fs = features.extract(scan)

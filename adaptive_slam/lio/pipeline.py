@@ -81,7 +81,8 @@ class LioSource(Protocol):
 class LioConfig:
     """Settings of the pipeline (metres, radians, seconds).
 
-    Front-end: ``min_range_m`` / ``max_range_m`` crop each sweep; ``features`` (LOAM-style
+    Front-end: ``min_range_m`` / ``max_range_m`` crop each sweep, ``max_columns`` thins its
+    columns (``frontend.registration_cloud``); ``features`` (LOAM-style
     edge + planar points; ``None``: all points) voxelised at ``voxel_m`` are registered by
     ``engine`` (a ``make_engine`` name) with ``max_correspondence_m`` and ``max_iterations``
     against the last ``local_map_keyframes`` keyframes voxelised at ``map_voxel_m`` (rebuilt
@@ -89,16 +90,22 @@ class LioConfig:
     ``inlier_distance_m`` defines the registration quality. ``bootstrap_correspondence_m``: the
     correspondence distance of the second sweep, registered before any velocity is known.
     Back-end: ``odometry_sigmas`` (rad, m) of the LiDAR-odometry factor; ``imu_noise`` of the
-    preintegration (the ADIS16448 densities × 5); ``prior_pose_sigmas`` (roll/pitch, yaw rad,
+    preintegration (the ADIS16448 densities × 50); ``prior_pose_sigmas`` (roll/pitch, yaw rad,
     translation m) and ``prior_bias_sigmas`` (m/s², rad/s: the IMU's turn-on bias spreads) of
     the first keyframe; ``imu_init_s`` of LiDAR odometry before the IMU initialisation;
     ``gravity`` m/s².
 
-    Tuned on drive 04's first 150 sweeps only (BENCHMARKS "LIO back-end"): with the acc-bias
-    prior at 0.05 m/s² or the tilt held loosely (0.05 rad) the graph put the first tilt error
-    into the biases and tilted the trajectory (ATE 0.15–0.24 m, against 0.016 m for the
-    LiDAR-only odometry); held tightly, with the datasheet's bias spreads and the IMU densities
-    inflated 5× (LIO-SAM inflates its IMU's too), 0.039 m.
+    Tuned on drive 04's first 150 and drive 00's first 250 sweeps only (BENCHMARKS "LIO
+    back-end"): with the acc-bias prior at 0.05 m/s² or the tilt held loosely (0.05 rad) the
+    graph put the first tilt error into the biases and tilted the trajectory (04: ATE
+    0.15–0.24 m, against 0.016 m for the LiDAR-only odometry); held tightly, with the
+    datasheet's bias spreads, 0.039 m with the IMU densities × 5, and on 00 (turns) 0.086 / 0.048
+    / 0.017 / 0.0086 m with × 5 / 10 / 20 / 50 (LiDAR-only 0.014 m): at the datasheet's
+    densities the IMU factors outweigh the LiDAR odometry over a keyframe, and the small
+    unresolved tilt and bias errors bend the trajectory; at × 50 the IMU smooths the LiDAR's
+    along-track jitter instead (LIO-SAM inflates its IMU's densities too). ``max_columns`` 512
+    (every other of the 1024 columns) on the same sweeps: 0.0096 / 0.0060 m against 0.0086 /
+    0.0128 m with every column, at 48–52 ms of CPU a sweep instead of 80–93.
 
     Loops: ``loop_submap_half_width`` keyframes around the candidate, ``loop_fitness_max``
     (PCL's fitness score, m²), verification correspondence distances ``loop_correspondence_m``
@@ -114,6 +121,7 @@ class LioConfig:
     max_range_m: float = 100.0
     features: FeatureConfig | None = field(default_factory=FeatureConfig)
     voxel_m: float = 0.5
+    max_columns: int | None = 512
     map_voxel_m: float = 0.4
     max_correspondence_m: float = 1.0
     bootstrap_correspondence_m: float = 3.0
@@ -125,7 +133,7 @@ class LioConfig:
     odometry_sigmas: tuple[float, float] = (1e-3, 1e-2)
     prior_pose_sigmas: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
     prior_bias_sigmas: tuple[float, float] = (0.02, 1e-3)
-    imu_noise: ImuNoiseModel = field(default_factory=lambda: ImuNoiseModel(inflation=5.0))
+    imu_noise: ImuNoiseModel = field(default_factory=lambda: ImuNoiseModel(inflation=50.0))
     gravity: float = 9.81
     loop_submap_half_width: int = 25
     loop_fitness_max: float = 0.3
@@ -146,9 +154,16 @@ class LioConfig:
             value = getattr(self, key)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"lio.{key}={value!r}: must be a positive number")
-        for key in ("max_iterations", "local_map_keyframes", "map_every_keyframes", "num_threads"):
+        for key in (
+            "max_iterations",
+            "local_map_keyframes",
+            "map_every_keyframes",
+            "num_threads",
+        ):
             if int(getattr(self, key)) < 1:
                 raise ConfigError(f"lio.{key}={getattr(self, key)!r}: must be >= 1")
+        if self.max_columns is not None and int(self.max_columns) < 1:
+            raise ConfigError(f"lio.max_columns={self.max_columns!r}: must be >= 1 or None")
         if not 0 <= self.min_range_m < self.max_range_m:
             raise ConfigError(
                 f"lio.min_range_m={self.min_range_m!r}, max_range_m={self.max_range_m!r}: need "
@@ -299,7 +314,9 @@ class LioSlam:
         lap = time.perf_counter()
         r = np.linalg.norm(scan.points, axis=1)
         scan = scan.select((r >= self.cfg.min_range_m) & (r <= self.cfg.max_range_m))
-        cloud = registration_cloud(scan, (knots, rel), self.cfg.features, self.cfg.voxel_m)
+        cloud = registration_cloud(
+            scan, (knots, rel), self.cfg.features, self.cfg.voxel_m, self.cfg.max_columns
+        )
         self._lap("cloud", lap)
         return scan, cloud
 
