@@ -128,7 +128,8 @@ def main() -> int:
         f"({run['n_log'] / run['seconds']:.0f} scans/s); {rel.n_relations} relations: "
         f"{rel.trans_mean_m:.3f} ± {rel.trans_std_m:.3f} m, {rel.rot_mean_deg:.2f} ± "
         f"{rel.rot_std_deg:.2f}°; fallbacks used {c['n_fallbacks_used']}, loops "
-        f"{c['n_loop_closures']}, loop rejected {c['n_loop_rejected']}, pruned {c['n_loop_pruned']}"
+        f"{c['n_loop_closures']}, loop rejected {c['n_loop_rejected']}, "
+        f"pruned {c['n_loop_pruned']}, ambiguous {c['n_loop_ambiguous']}"
     )
     sq = np.sort(err**2)[::-1]
     for share in (0.01, 0.05):
