@@ -158,3 +158,59 @@ def test_the_wheel_noise_grows_with_the_motion_and_a_slip_drops_the_edge() -> No
     assert slam.counters["n_wheel_slips"] == 1 and slam.counters["n_wheel_edges"] == 1
     # off by default
     assert Slam2D(replace(config, pose_graph=pg))._wheel_motion(previous, scan, agree) is None
+
+
+def _corridor(dead_end: bool) -> np.ndarray:
+    """Two walls 2 m apart along x with door jambs every metre; with ``dead_end`` the corridor
+    ends in a wall at x = 2 m."""
+    xs = np.arange(-6.0, 2.0 if dead_end else 6.0, 0.05)
+    walls = np.vstack([np.c_[xs, np.ones_like(xs)], np.c_[xs, -np.ones_like(xs)]])
+    ys = np.arange(1.0, 1.5, 0.05)
+    jambs = [
+        np.c_[np.full_like(ys, c + s), ys] for c in np.arange(-5.5, xs[-1]) for s in (-0.2, 0.2)
+    ]
+    end = [np.c_[np.full(40, 2.0), np.linspace(-1.0, 1.0, 40)]] if dead_end else []
+    return np.vstack([walls, *jambs, *end])
+
+
+def _verify_closure(points: np.ndarray, ambiguity: float | None) -> tuple[bool, int]:
+    """A loop from keyframe 2 onto keyframe 0 (the same place, estimated 0.3 m ahead)."""
+    from dataclasses import replace
+
+    from adaptive_slam.datasets.scan import LaserScan
+    from adaptive_slam.slam2d.config import Slam2DConfig
+    from adaptive_slam.slam2d.keyframes import KeyframeMap
+    from adaptive_slam.slam2d.loop_closure import LoopCloser
+    from adaptive_slam.slam2d.pose_graph import PoseGraph2D
+
+    base = Slam2DConfig()
+    lc = replace(
+        base.loop_closure,
+        min_separation_keyframes=1,
+        submap_half_width=0,
+        max_correction_m=5.0,
+        ambiguity_ratio=ambiguity,
+    )
+    config = replace(base, loop_closure=lc)
+    kmap = KeyframeMap(config, PoseGraph2D(config.pose_graph))
+    scan = LaserScan(np.ones(3), np.zeros(3))
+    for k, pose in enumerate(([0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.3, 0.0, 0.0])):
+        prev = kmap.graph.poses[-1] if kmap.keyframes else None
+        odom = None if prev is None else np.asarray(pose) - prev
+        # keyframe 0 (the candidate) mapped the whole corridor, keyframe 2 sees 3 m either way
+        seen = points if k == 0 else points[np.abs(points[:, 0]) < 3.0]
+        kmap.add(seen, scan, np.asarray(pose), odom, None)
+    counters = {"n_loop_attempts": 0, "n_loop_rejected": 0, "n_loop_ambiguous": 0}
+    closer = LoopCloser(config, kmap, counters)
+    relative = closer.verify(0, 2, kmap.keyframes[2].points)
+    return relative is not None, counters["n_loop_ambiguous"]
+
+
+def test_a_closure_in_a_corridor_of_look_alike_bays_is_rejected_as_ambiguous() -> None:
+    # jambs every metre: the correlative search fits a metre ahead and behind as well as in
+    # place; with ambiguity_ratio the closure is rejected, without it accepted
+    periodic = _corridor(dead_end=False)
+    assert _verify_closure(periodic, None) == (True, 0)
+    assert _verify_closure(periodic, 0.9) == (False, 1)
+    # the corridor's end wall makes the place unique: accepted with the test on
+    assert _verify_closure(_corridor(dead_end=True), 0.9) == (True, 0)
