@@ -28,7 +28,7 @@ from adaptive_slam.trainers import (
 
 from adaptive_slam.envs import ParamAdaptEnv, RewardConfig, SimulatedHallwaySource
 from adaptive_slam.envs.keyframe_gate import KeyframeGateEnv
-from adaptive_slam.errors import ConfigError
+from adaptive_slam.errors import ConfigError, InputFormatError
 from adaptive_slam.slam2d.pipeline import Slam2D
 
 # 2D: a scan has ~360 points and an ICP takes ~1 ms (as tests/test_envs.py)
@@ -314,3 +314,38 @@ def test_max_episodes_stops_both_loops(tmp_path: Path) -> None:
     trainer = OnlineSacTrainer(_slam_env(max_scans=12), _sac_config())
     sac = trainer.run(1000, max_episodes=2)
     assert trainer.episodes == 2 and trainer.total_steps == 22 and sac["total_steps"] == 22
+
+
+# --- the race env's controllers on the shared encoder ------------------------------------------
+@pytest.mark.slow
+def test_encoder_controllers_on_the_race_resume_from_their_checkpoints(tmp_path: Path) -> None:
+    # SAC with the shared encoder and PPO's Gaussian head read the race env's IMU window; both go
+    # through the shared scaffold's checkpoint: a resumed trainer acts and updates as the saved one
+    from adaptive_slam.envs.race import make_race_env
+
+    env = make_race_env(max_steps=5, seed=2)
+    tiny = {"batch_size": 4, "warm_start_steps": 2, "learning_starts": 2, "utd_ratio": 1.0}
+    sac = _sac_config(network="shared_encoder", d_model=8, n_heads=2, **tiny)
+    first = OnlineSacTrainer(env, sac)
+    first.run(7)
+    assert first.grad_steps > 0 and first.spec()["network"] == "shared_encoder"
+    first.save_checkpoint(tmp_path / "sac")
+    obs = first._td
+    assert obs is not None and "imu" in obs.keys()
+    mode = first.policy(obs.clone(), deterministic=True)["action"]
+    losses = first.update(2)
+    resumed = OnlineSacTrainer.load(tmp_path / "sac", env, sac)
+    assert torch.equal(resumed.policy(obs.clone(), deterministic=True)["action"], mode)
+    assert resumed.update(2) == losses
+    with pytest.raises(InputFormatError, match="checkpoint of"):  # an MLP trainer does not fit
+        OnlineSacTrainer.load(tmp_path / "sac", env, _sac_config(**tiny))
+
+    ppo = PpoConfig(frames_per_batch=6, minibatch_size=3, epochs=1, d_model=8, n_heads=2)
+    trainer = PpoTrainer(env, ppo, checkpoint_dir=tmp_path / "ppo")
+    assert trainer.heads_kind == "gaussian"
+    summary = trainer.run(6)
+    assert summary["frames"] == 6 and math.isfinite(summary["last_loss_objective"])
+    batch = trainer.collect()
+    again = PpoTrainer.load(tmp_path / "ppo" / "last", env, ppo)
+    assert again.frames == 6 and again.spec()["heads"] == "gaussian"
+    assert torch.equal(again.collect().get("action"), batch.get("action"))

@@ -262,6 +262,7 @@ class PpoTrainer(TrainerScaffold):
         # the current episode's actions: a resumed trainer replays them (see load)
         self._episode_actions: list[dict[str, torch.Tensor]] = []
         self._resume_actions: list[dict[str, torch.Tensor]] = []
+        self._episode_start_env: dict[str, Any] = {}  # the env's carried values at its reset
         self._step_keys: tuple[Any, ...] = (
             *OBS_KEYS,
             "action",
@@ -303,6 +304,7 @@ class PpoTrainer(TrainerScaffold):
         self.episode_steps = 0
         self.episode_return = 0.0
         self._episode_actions = []
+        self._episode_start_env = self._env_state()
         return self.env.reset()
 
     def collect(self) -> TensorDictBase:
@@ -353,6 +355,7 @@ class PpoTrainer(TrainerScaffold):
                 self.episode_steps = 0
                 self.episode_return = 0.0
                 self._episode_actions = []  # step_and_maybe_reset started the next episode
+                self._episode_start_env = self._env_state()
             self._td = nxt
         batch = TensorDict.stack(steps).to(self.device)
         if self.heads_kind != "bernoulli":
@@ -554,7 +557,10 @@ class PpoTrainer(TrainerScaffold):
             },
             "generator": self.generator.get_state(),
             "rng": capture_rng_state(),
-            "episode": {"actions": [dict(a) for a in self._episode_actions]},
+            "episode": {
+                "start_env": self._episode_start_env,
+                "actions": [dict(a) for a in self._episode_actions],
+            },
             "last_observation": None if self._td is None else self._td.to("cpu").clone(),
             "logger": None if self.logger is None else self.logger.state(),
             "config": asdict(self.config),
@@ -606,6 +612,8 @@ class PpoTrainer(TrainerScaffold):
         self.env.set_seed(self.config.seed + self.episodes)
         saved = state.get("last_observation")
         if saved is not None:
+            # the race env's parameters carry over episodes: back to their value at the reset
+            self._restore_env_state(state["episode"].get("start_env", {}))
             self._replay_episode(self._resume_actions, saved)
             self.episode_return = float(state["counters"]["episode_return"])
         self._resume_actions = []

@@ -751,27 +751,6 @@ class OnlineSacTrainer(TrainerScaffold):
         }
 
     # --- checkpoints -----------------------------------------------------------------------------
-    def _env_state(self) -> dict[str, Any]:
-        """The env's controlled parameter values where it exposes them (ParamAdaptEnv: the
-        fractional values it accumulates, and the pipeline's applied ones)."""
-        base = getattr(self.env, "base_env", self.env)
-        out: dict[str, Any] = {}
-        theta = getattr(base, "_theta", None)
-        if isinstance(theta, dict):
-            out["theta"] = dict(theta)
-        pipeline = getattr(base, "pipeline", None)
-        if pipeline is not None and hasattr(pipeline, "params"):
-            out["pipeline_params"] = {k: float(v) for k, v in dict(pipeline.params).items()}
-        return out
-
-    def _restore_env_state(self, state: dict[str, Any]) -> None:
-        # ParamAdaptEnv applies its carried values to the fresh pipeline at its next reset
-        # (carry_params); the trainer resets before its next step, so setting them is enough.
-        base = getattr(self.env, "base_env", self.env)
-        theta = getattr(base, "_theta", None)
-        if isinstance(theta, dict) and "theta" in state:
-            theta.update({k: float(v) for k, v in state["theta"].items() if k in theta})
-
     def spec(self) -> dict[str, Any]:
         """What a checkpoint must share with the trainer that loads it: the algorithm, the env
         (class, pipeline, context, controlled parameters, observation and action sizes) and the

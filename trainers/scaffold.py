@@ -139,6 +139,30 @@ class TrainerScaffold(abc.ABC):
         log.info("checkpoint %s (%s %d)", path, self.counter, getattr(self, self.counter))
         return path
 
+    env: Any
+
+    def _env_state(self) -> dict[str, Any]:
+        """The env's controlled parameter values where it exposes them (ParamAdaptEnv: the
+        fractional values it accumulates, and the pipeline's applied ones): what a resumed
+        trainer restores before it replays the current episode, since they carry over episodes."""
+        base = getattr(self.env, "base_env", self.env)
+        out: dict[str, Any] = {}
+        theta = getattr(base, "_theta", None)
+        if isinstance(theta, dict):
+            out["theta"] = dict(theta)
+        pipeline = getattr(base, "pipeline", None)
+        if pipeline is not None and hasattr(pipeline, "params"):
+            out["pipeline_params"] = {k: float(v) for k, v in dict(pipeline.params).items()}
+        return out
+
+    def _restore_env_state(self, state: dict[str, Any]) -> None:
+        """Set the env's carried parameter values of :meth:`_env_state` (ParamAdaptEnv applies
+        them to the fresh pipeline at its next reset; the trainer resets before its next step)."""
+        base = getattr(self.env, "base_env", self.env)
+        theta = getattr(base, "_theta", None)
+        if isinstance(theta, dict) and "theta" in state:
+            theta.update({k: float(v) for k, v in state["theta"].items() if k in theta})
+
     def _checkpoint_lock(self) -> Any:
         """A context held while a checkpoint is written (the thread learner's lock)."""
         return contextlib.nullcontext()
