@@ -7,6 +7,12 @@ localizer starts each lap at the lap's ground-truth start pose and velocity (ini
 A lap whose ground-truth position error exceeds the paper's 3 m is truncated — an evaluation rule
 that never reaches the observation or the reward. The first lap can begin with the car standing
 still (``standstill_s``, the paper's 5 s warm start of the online learner).
+
+With ``along_track`` (off by default; not the paper's state) the state also holds the
+front-end's along-track checks (``lidar.along_track``): ``imu_dv_gap``, its estimated speed
+change over the last two windows of 5 scans against the accelerometer's, and ``wheel_v_gap``,
+its mean speed over the last window against the lap's simulated wheel-speed sensor
+(``sim.wheel_speed``) — both ground-truth-free, 0 until 11 / 6 scans of the lap were localized.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from adaptive_slam.envs.param_adapt import ParamAdaptEnv
 from adaptive_slam.envs.reward import RewardConfig
 from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError
+from adaptive_slam.lidar.along_track import AlongTrackCheck
 from adaptive_slam.lidar.localize_config import check_frontend
 from adaptive_slam.lidar.localizer import AdaptiveLocalizer, FrontEndConfig, ImuStream
 from adaptive_slam.lidar.race_scenario import (
@@ -31,7 +38,9 @@ from adaptive_slam.lidar.race_scenario import (
     scan_motion,
     scans_of_drive,
 )
+from adaptive_slam.pipeline import StepResult
 from adaptive_slam.sim.vehicle import Drive
+from adaptive_slam.sim.wheel_speed import WheelSpeedData, simulate_wheel_speed
 
 FloatArray = NDArray[np.float64]
 
@@ -93,6 +102,7 @@ class RaceLapSource:
         self._iter: Any = None
         self._lap_seed = seed
         self._imu: ImuStream | None = None
+        self._wheel: WheelSpeedData | None = None
 
     def reset(self, seed: int | None = None) -> None:
         """Start a lap: ``seed`` picks it (default the next one of the source's own sequence)."""
@@ -103,6 +113,7 @@ class RaceLapSource:
         self._drive = self.scenario.drive(1, lap_seed, standstill_s=standstill)
         self._iter = scans_of_drive(self.scenario, self._drive, lap_seed)
         self._imu = None
+        self._wheel = None
 
     def next(self) -> tuple[Any, dict[str, Any]] | None:
         """The next scan of the lap and its ground-truth info, or ``None`` at the lap's end."""
@@ -132,6 +143,15 @@ class RaceLapSource:
             self._imu = self.scenario.imu(self._drive, self._lap_seed)
         return self._imu
 
+    def wheel(self) -> WheelSpeedData:
+        """The lap's wheel-speed sensor (``sim.wheel_speed``: scale error, slip, noise),
+        simulated once per lap from the lap's seed (the ``along_track`` state)."""
+        assert self._drive is not None
+        if self._wheel is None:
+            rng = np.random.default_rng(self._lap_seed + 6007)
+            self._wheel = simulate_wheel_speed(self._drive, rng=rng)
+        return self._wheel
+
     def imu_samples(self, t0: float | None, t1: float) -> FloatArray:
         """The lap's IMU samples with time in (t0, t1] (``t0`` ``None``: none), (K, 6)
         [acc, gyro] in the sensor frame: measurements, noise and bias included."""
@@ -146,6 +166,27 @@ class RaceLapSource:
         """Ground-truth motion over one scan period at the lap start (4×4, sensor frame)."""
         assert self._drive is not None
         return scan_motion(self._drive, 0)
+
+
+#: the stats the ``along_track`` option adds to the state, in order
+ALONG_TRACK_KEYS = ("imu_dv_gap", "wheel_v_gap")
+
+
+class AlongTrackLocalizer(AdaptiveLocalizer):
+    """The front-end with its along-track checks in the stats (:data:`ALONG_TRACK_KEYS`): each
+    step feeds the estimate to an :class:`AlongTrackCheck` over the lap's IMU and wheel-speed
+    sensor (one localizer per lap, so the history starts with the lap)."""
+
+    def __init__(self, *args: Any, check: AlongTrackCheck, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.along_track = check
+
+    def step(self, scan: Any) -> StepResult:
+        result = super().step(scan)
+        self.along_track.update(float(scan.stamp), result.pose)
+        result.stats["imu_dv_gap"] = self.along_track.imu_gap()
+        result.stats["wheel_v_gap"] = self.along_track.wheel_gap()
+        return result
 
 
 @env_traits(
@@ -165,6 +206,7 @@ def make_race_env(
     standstill_s: float = 0.0,
     param_names: list[str] | None = None,
     imu_window: int = 16,
+    along_track: bool = False,
 ) -> ParamAdaptEnv:
     """The race-track parameter-adaptation environment.
 
@@ -176,7 +218,8 @@ def make_race_env(
     informational for the trainer (one episode = one lap); ``standstill_s`` the warm-start
     standstill before the first lap; ``imu_window`` the IMU samples per observation (the
     ``imu`` / ``imu_mask`` / ``context`` tokens of the shared encoder; 10 per scan at 100 Hz IMU
-    and 10 Hz scans, the rest padding)."""
+    and 10 Hz scans, the rest padding); ``along_track`` adds the along-track checks to the
+    state (module docstring)."""
     del laps  # one episode per lap; the trainer decides how many steps to run
     fe = frontend_config(frontend, "env.frontend")  # checked before the (slow) map survey
     values: dict[str, Any] = {"track": track, **(scenario or {})}
@@ -188,7 +231,12 @@ def make_race_env(
     def factory(src: Any) -> AdaptiveLocalizer:
         pose = src.initial_pose()
         imu = src.imu() if fe.motion_prior == "imu" else None
-        return AdaptiveLocalizer(prior, pose, fe, initial_velocity=src.initial_velocity(), imu=imu)
+        v0 = src.initial_velocity()
+        if not along_track:
+            return AdaptiveLocalizer(prior, pose, fe, initial_velocity=v0, imu=imu)
+        sensors, wheel = src.imu(), src.wheel()
+        check = AlongTrackCheck(5, sensors.times, sensors.acc[:, 0], wheel.times, wheel.speed)
+        return AlongTrackLocalizer(prior, pose, fe, initial_velocity=v0, imu=imu, check=check)
 
     return ParamAdaptEnv(
         factory,
@@ -201,4 +249,5 @@ def make_race_env(
         seed=seed,
         fail_threshold_m=scen_cfg.fail_threshold_m,
         imu_window=imu_window,
+        extra_context=ALONG_TRACK_KEYS if along_track else (),
     )

@@ -23,3 +23,4 @@ pose_obs: increment          # increment | velocity | none
 standstill_s: 0.0            # standstill before the first lap (the paper's 5 s warm start)
 param_names: null            # controlled parameters (null: all of the front-end's param_space)
 imu_window: 16               # IMU samples per observation (the shared encoder's tokens; 10 per scan)
+along_track: false           # also the along-track checks (IMU / wheel-speed disagreement) in the state
