@@ -12,6 +12,7 @@ still be finite.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import types
 import typing
@@ -22,6 +23,7 @@ from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
 from adaptive_slam.errors import ConfigError
 
 T = TypeVar("T")
+C = TypeVar("C")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,28 +77,35 @@ def in_range(low: float, high: float, *, low_open: bool = False, high_open: bool
 _DOMAINS_ATTR = "__config_domains__"
 
 
-def domains(**spec: Domain) -> Callable[[type[T]], type[T]]:
-    """Class decorator (above ``@dataclass``): declare the domain of numeric fields."""
+def domains(**spec: Domain) -> Callable[[C], C]:
+    """Decorator of a config dataclass (above ``@dataclass``) or of a factory function: declare
+    the domain of numeric fields (arguments)."""
 
-    def decorate(cls: type[T]) -> type[T]:
-        register_domains(cls, **spec)
-        return cls
+    def decorate(target: C) -> C:
+        register_domains(target, **spec)
+        return target
 
     return decorate
 
 
-def register_domains(cls: type, **spec: Domain) -> None:
-    """Declare the domain of numeric fields of dataclass ``cls`` (see :func:`domains`)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(spec) - names)
+def _names(target: Any) -> set[str]:
+    if dataclasses.is_dataclass(target) and isinstance(target, type):
+        return {f.name for f in dataclasses.fields(target)}
+    return set(inspect.signature(target).parameters)
+
+
+def register_domains(target: Any, **spec: Domain) -> None:
+    """Declare the domain of numeric fields of dataclass ``target`` or arguments of the function
+    ``target`` (see :func:`domains`)."""
+    unknown = sorted(set(spec) - _names(target))
     if unknown:
-        raise TypeError(f"{cls.__name__} has no fields {unknown}")
-    setattr(cls, _DOMAINS_ATTR, {**getattr(cls, _DOMAINS_ATTR, {}), **spec})
+        raise TypeError(f"{getattr(target, '__name__', target)} has no fields {unknown}")
+    setattr(target, _DOMAINS_ATTR, {**getattr(target, _DOMAINS_ATTR, {}), **spec})
 
 
-def field_domains(cls: type) -> dict[str, Domain]:
-    """The declared domains of ``cls``'s numeric fields."""
-    return dict(getattr(cls, _DOMAINS_ATTR, {}))
+def field_domains(target: Any) -> dict[str, Domain]:
+    """The declared domains of ``target``'s numeric fields (or a function's arguments)."""
+    return dict(getattr(target, _DOMAINS_ATTR, {}))
 
 
 def enum_value(kind: type[Enum], value: Any, key: str) -> str:

@@ -21,11 +21,11 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from adaptive_slam.config_build import NON_NEGATIVE, Domain, at_least, domains
 from adaptive_slam.errors import AdaptiveSlamError, ConfigError, InputFormatError
 
 from .checkpoint import read_checkpoint
 from .run_logger import RunLogger, progress
-from .schemas import check_keys, check_values
 
 if TYPE_CHECKING:
     from torchrl.envs import EnvBase
@@ -106,6 +106,17 @@ def _progress_bar(
         yield lambda count: bar.update(task, completed=count)
 
 
+#: ``trainer.num_threads``: ≤ 0 leaves torch's default.
+THREADS = Domain(high=1024)
+
+
+@domains(
+    total_steps=at_least(1),
+    checkpoint_every=NON_NEGATIVE,
+    num_threads=THREADS,
+    max_episodes=NON_NEGATIVE,
+    keep_checkpoints=NON_NEGATIVE,
+)
 def run_online(
     env: EnvBase,
     algorithm: Any,
@@ -165,6 +176,7 @@ def run_online(
         return trainer.run(total_steps, on_step=on_step, max_episodes=max_episodes)
 
 
+@domains(total_frames=at_least(1), num_threads=THREADS)
 def run_ppo(
     env: EnvBase,
     algorithm: Any,
@@ -236,6 +248,7 @@ def validate(cfg: DictConfig) -> None:
     controller's algorithm, before the run's length). Raises the project's errors, naming the
     key or path."""
     from .controllers import check_env, check_pair
+    from .schemas import check_keys, check_values  # schemas are made from this module's loops
     from .static import StaticConfig
 
     check_keys(cfg)

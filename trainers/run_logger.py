@@ -26,6 +26,7 @@ import torch
 from rich.progress import Progress
 
 from adaptive_slam.atomic import atomic_open, atomic_path, write_json
+from adaptive_slam.config_build import POSITIVE, at_least, domains
 
 __all__ = ["RunLogger", "env_last_info", "flatten_row", "progress", "step_row"]
 
@@ -167,6 +168,7 @@ def progress(total: int, description: str = "steps") -> Progress | None:
     return bar
 
 
+@domains(fail_threshold_m=POSITIVE, flush_every=at_least(1))
 class RunLogger:
     """One run's ``steps.csv``, ``episodes.csv``, ``updates.csv``, ``summary.json`` and plots.
 

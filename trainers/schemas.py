@@ -26,9 +26,11 @@ finite; :func:`check_values` refuses a value outside it naming the dotted key
 
 from __future__ import annotations
 
+import collections.abc
 import copy
 import dataclasses
 import functools
+import inspect
 import math
 import operator
 import types
@@ -41,12 +43,15 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from adaptive_slam.config_build import Domain, field_domains
+from adaptive_slam.envs.factories import make_slam2d_keyframe_env, make_slam2d_param_env
 from adaptive_slam.envs.keyframe_gate import KeyframeRewardConfig
 from adaptive_slam.envs.param_adapt import Context, PoseObs
 from adaptive_slam.envs.reward import RewardConfig
 from adaptive_slam.errors import ConfigError
 
+from .builders import run_online, run_ppo
 from .ppo import PpoConfig
+from .run_logger import RunLogger
 from .sac_online import SacConfig
 from .static import StaticConfig
 
@@ -92,9 +97,15 @@ def num(
     return field(default=default, metadata={"domain": domain})
 
 
+#: Types a schema field keeps as they are (OmegaConf checks them); anything else becomes ``Any``.
+_PRIMITIVES = (int, float, bool, str)
+
+
 def _schema_type(hint: Any) -> Any:
-    """An OmegaConf-compatible type for a library field's type hint: a choice set's Enum for
-    ``Enum | str``, ``list`` for a tuple, ``Any`` for another union (``float | str``)."""
+    """An OmegaConf-compatible type for a library field's or argument's type hint: a choice
+    set's Enum for ``Enum | str``, ``list`` for a tuple or sequence, ``dict`` for a mapping,
+    ``Optional`` kept, and ``Any`` for what OmegaConf cannot type (another union, an object
+    given by interpolation such as a reward config)."""
     origin = get_origin(hint)
     if origin is typing.Union or origin is types.UnionType:
         args = [a for a in get_args(hint) if a is not type(None)]
@@ -102,43 +113,86 @@ def _schema_type(hint: Any) -> Any:
         enums = [a for a in args if isinstance(a, type) and issubclass(a, Enum)]
         inner = _schema_type(args[0]) if len(args) == 1 else (enums[0] if enums else Any)
         return typing.Optional[inner] if optional and inner is not Any else inner  # noqa: UP045
-    if origin is tuple:
+    if origin in (tuple, list, collections.abc.Sequence):
         item = _schema_type(get_args(hint)[0]) if get_args(hint) else Any
         return list[item]  # type: ignore[valid-type]
+    if origin in (dict, collections.abc.Mapping):
+        return dict[str, Any]
     if origin is typing.Literal:
         return str
-    return hint
+    if hint in _PRIMITIVES or (isinstance(hint, type) and issubclass(hint, Enum)):
+        return hint
+    return Any
 
 
-def schema_of(cls: type, name: str, exclude: tuple[str, ...] = ()) -> type:
-    """The Hydra schema of the library dataclass ``cls``, made from it: ``_target_`` (``cls``)
-    and every field but ``exclude`` (given at build time) with its type
-    (:func:`_schema_type`), default and declared domain, so that the YAML, the schema and the
-    code cannot disagree about a setting."""
-    hints = typing.get_type_hints(cls)
-    declared = field_domains(cls)
-    target = f"{cls.__module__}.{cls.__qualname__}"
-    specs: list[tuple[str, Any, Any]] = [("_target_", str, field(default=target))]
-    for f in dataclasses.fields(cls):
-        if f.name in exclude:
-            continue
-        if f.default is not dataclasses.MISSING:
-            default = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            default = f.default_factory()
-        else:
-            default = MISSING
+def _argument_hints(function: Any) -> dict[str, Any]:
+    """The evaluated type hints of ``function``'s arguments; an annotation naming a type that
+    is only imported for type checking (the trainer loops' ``EnvBase``) becomes ``Any``."""
+    try:
+        return typing.get_type_hints(function)
+    except NameError:
+        pass
+    hints: dict[str, Any] = {}
+    for name, annotation in getattr(function, "__annotations__", {}).items():
+        try:
+            hints[name] = (
+                eval(annotation, function.__globals__)
+                if isinstance(annotation, str)
+                else annotation
+            )  # noqa: S307
+        except NameError:
+            hints[name] = Any
+    return hints
+
+
+def _defaults(target: Any, exclude: tuple[str, ...]) -> list[tuple[str, Any, Any]]:
+    """``(name, type hint, default)`` of the fields of dataclass ``target`` or the arguments of
+    the function / class ``target`` (``MISSING`` where there is no default)."""
+    if dataclasses.is_dataclass(target) and isinstance(target, type):
+        hints = typing.get_type_hints(target)
+        out = []
+        for f in dataclasses.fields(target):
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
+                default = MISSING
+            out.append((f.name, hints[f.name], default))
+    else:
+        function = target.__init__ if isinstance(target, type) else target  # type: ignore[misc]
+        hints = _argument_hints(function)
+        out = [
+            (name, hints.get(name, Any), MISSING if p.default is p.empty else p.default)
+            for name, p in inspect.signature(function).parameters.items()
+            if name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+        ]
+    return [item for item in out if item[0] not in exclude]
+
+
+def schema_of(target: Any, name: str, exclude: tuple[str, ...] = (), partial: bool = False) -> type:
+    """The Hydra schema of ``target`` — a library dataclass, a factory function or a class —
+    made from it: ``_target_`` (and ``_partial_`` when its node is completed at build time) and
+    every field / argument but ``exclude`` (given at build time) with its type
+    (:func:`_schema_type`), default and declared domain (``config_build.domains``), so that the
+    YAML, the schema and the code cannot disagree about a setting."""
+    declared = field_domains(target)
+    path = f"{target.__module__}.{target.__qualname__}"
+    specs: list[tuple[str, Any, Any]] = [("_target_", str, field(default=path))]
+    if partial:
+        specs.append(("_partial_", bool, field(default=True)))
+    for key, hint, default in _defaults(target, exclude):
         if isinstance(default, tuple):
             default = list(default)
-        # the declared domain (config_build.domains) in num()'s form, read by check_values
-        meta = {"domain": _bounds(declared[f.name])} if f.name in declared else {}
+        # the declared domain in num()'s form, read by check_values
+        meta = {"domain": _bounds(declared[key])} if key in declared else {}
         if isinstance(default, list | dict):
             spec = field(default_factory=functools.partial(copy.copy, default), metadata=meta)
         else:
             spec = field(default=default, metadata=meta)
-        specs.append((f.name, _schema_type(hints[f.name]), spec))
+        specs.append((key, _schema_type(hint), spec))
     schema = dataclasses.make_dataclass(name, specs)
-    schema.__doc__ = f"Made from :class:`{target}` (:func:`schema_of`)."
+    schema.__doc__ = f"Made from :func:`{path}` (:func:`schema_of`)."
     return schema
 
 
@@ -159,47 +213,17 @@ _BOUNDS = (
 
 
 # --- env/ ---------------------------------------------------------------------------------------
-@dataclass
-class ParamEnvSchema:
-    """``env/slam2d_params``: :func:`adaptive_slam.envs.factories.make_slam2d_param_env`."""
-
-    _target_: str = "adaptive_slam.envs.factories.make_slam2d_param_env"
-    seed: int = MISSING
-    max_scans: int | None = num(ge=2)
-    max_steps: int | None = num(ge=1)
-    reward: Any = MISSING
-    context: Context = MISSING
-    world_seed: int = MISSING
-    pose_obs: PoseObs = MISSING
-    param_names: list[str] | None = MISSING
-    carry_params: bool = MISSING
-    include_params_in_obs: bool = MISSING
-    info_keys: bool = MISSING
-    slam: dict[str, Any] = field(default_factory=dict)
-    device: str = MISSING
-
-
-@dataclass
-class KeyframeEnvSchema:
-    """``env/slam2d_keyframe``: :func:`adaptive_slam.envs.factories.make_slam2d_keyframe_env`."""
-
-    _target_: str = "adaptive_slam.envs.factories.make_slam2d_keyframe_env"
-    seed: int = MISSING
-    max_scans: int | None = num(ge=2)
-    max_steps: int | None = num(ge=1)
-    reward: Any = MISSING
-    world_seed: int = MISSING
-    t_max: int = num(ge=1)
-    max_keyframe_gap_m: float | None = num(gt=0)
-    max_keyframe_gap_rad: float | None = num(gt=0)
-    two_stage: bool = MISSING
-    slam: dict[str, Any] = field(default_factory=dict)
-    device: str = MISSING
+#: ``env/slam2d_params``: made from :func:`adaptive_slam.envs.factories.make_slam2d_param_env`.
+ParamEnvSchema = schema_of(make_slam2d_param_env, "ParamEnvSchema")
+#: ``env/slam2d_keyframe``: made from :func:`adaptive_slam.envs.factories.make_slam2d_keyframe_env`.
+KeyframeEnvSchema = schema_of(make_slam2d_keyframe_env, "KeyframeEnvSchema")
 
 
 @dataclass
 class RaceEnvSchema:
-    """``env/race``: :func:`adaptive_slam.envs.race.make_race_env`."""
+    """``env/race``: :func:`adaptive_slam.envs.race.make_race_env` (written out: that module is
+    being extended in parallel; ``schema_of(make_race_env, ...)`` once its domains are declared
+    on it)."""
 
     _target_: str = "adaptive_slam.envs.race.make_race_env"
     track: str = MISSING
@@ -215,7 +239,6 @@ class RaceEnvSchema:
     standstill_s: float = num(ge=0)
     param_names: list[str] | None = MISSING
     imu_window: int = num(16, ge=1)
-    along_track: bool = False  # the along-track checks in the state (envs.race; not the paper's)
 
 
 # --- reward/ ------------------------------------------------------------------------------------
@@ -281,47 +304,22 @@ class SharedTemporalEncoderSchema:
     n_heads: int = num(ge=1)
 
 
+#: The arguments of a trainer loop given at build time.
+_BUILT = ("env", "algorithm", "logger", "run_dir")
+
+
 # --- trainer/ -----------------------------------------------------------------------------------
-@dataclass
-class OnlineTrainerSchema:
-    """``trainer/online``: :func:`adaptive_slam.trainers.builders.run_online`, one action per
-    scan for ``total_steps`` scans, or until ``max_episodes`` episodes ended (0: no limit);
-    ``keep_checkpoints``: the periodic checkpoints kept beside ``last`` (the newest; null: all)."""
-
-    _target_: str = "adaptive_slam.trainers.builders.run_online"
-    _partial_: bool = True
-    total_steps: int = num(ge=1)
-    max_episodes: int = num(0, ge=0)
-    checkpoint_every: int = num(ge=0)
-    keep_checkpoints: int | None = num(ge=0)
-    resume: str | None = MISSING
-    num_threads: int = num(le=1024)  # ≤ 0: torch's default
-    progress: bool = MISSING
-
-
-@dataclass
-class PpoTrainerSchema:
-    """``trainer/ppo``: :func:`adaptive_slam.trainers.builders.run_ppo`, batches of
-    ``frames_per_batch`` frames up to ``total_frames``."""
-
-    _target_: str = "adaptive_slam.trainers.builders.run_ppo"
-    _partial_: bool = True
-    total_frames: int = num(ge=1)
-    resume: str | None = MISSING
-    num_threads: int = num(le=1024)  # ≤ 0: torch's default
-    progress: bool = MISSING
+#: ``trainer/online``: made from :func:`adaptive_slam.trainers.builders.run_online` (the env, the
+#: controller's config, the logger and the run dir are given at build time).
+OnlineTrainerSchema = schema_of(run_online, "OnlineTrainerSchema", _BUILT, partial=True)
+#: ``trainer/ppo``: made from :func:`adaptive_slam.trainers.builders.run_ppo`.
+PpoTrainerSchema = schema_of(run_ppo, "PpoTrainerSchema", _BUILT, partial=True)
 
 
 # --- logger/ ------------------------------------------------------------------------------------
-@dataclass
-class CsvLoggerSchema:
-    """``logger/csv``: :class:`adaptive_slam.trainers.run_logger.RunLogger` in the run dir."""
-
-    _target_: str = "adaptive_slam.trainers.run_logger.RunLogger"
-    _partial_: bool = True
-    plots: bool = MISSING
-    fail_threshold_m: float = num(gt=0)
-    flush_every: int = num(ge=1)
+#: ``logger/csv``: made from :class:`adaptive_slam.trainers.run_logger.RunLogger` (the run dir is
+#: given at build time).
+CsvLoggerSchema = schema_of(RunLogger, "CsvLoggerSchema", ("run_dir",), partial=True)
 
 
 # --- the primary config -------------------------------------------------------------------------

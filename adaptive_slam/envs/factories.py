@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from adaptive_slam.config_build import build_dataclass
+from adaptive_slam.config_build import POSITIVE, at_least, build_dataclass, domains
 from adaptive_slam.envs.keyframe_gate import KeyframeGateEnv, KeyframeRewardConfig
 from adaptive_slam.envs.param_adapt import Context, ParamAdaptEnv, PoseObs
 from adaptive_slam.envs.reward import RewardConfig
@@ -40,6 +40,7 @@ def _source(
 
 
 @env_traits("observation", action=ActionKind.continuous)
+@domains(max_scans=at_least(2), max_steps=at_least(1))
 def make_slam2d_param_env(
     seed: int = 0,
     max_scans: int | None = None,
@@ -86,6 +87,13 @@ def make_slam2d_param_env(
 
 
 @env_traits("imu", "imu_mask", "context", action=ActionKind.binary)
+@domains(
+    max_scans=at_least(2),
+    max_steps=at_least(1),
+    t_max=at_least(1),
+    max_keyframe_gap_m=POSITIVE,
+    max_keyframe_gap_rad=POSITIVE,
+)
 def make_slam2d_keyframe_env(
     seed: int = 0,
     max_scans: int | None = None,
