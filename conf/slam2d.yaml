@@ -98,7 +98,7 @@ slam:
     window_theta_rad: 0.5
     min_inlier_ratio: 0.85
     min_correlative_score: 0.5
-    ambiguity_ratio: null      # a second distinct correlative peak this good rejects the closure
+    ambiguity_ratio: 0.9       # a second distinct correlative peak this good rejects the closure
     attempt_every: 3
     max_correction_m: 0.3
     correction_m_per_m: 0.05

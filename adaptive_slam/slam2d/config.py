@@ -238,7 +238,7 @@ class LoopClosureConfig:
     window_theta_rad: float = 0.5
     min_inlier_ratio: float = 0.85
     min_correlative_score: float = 0.5
-    ambiguity_ratio: float | None = None
+    ambiguity_ratio: float | None = 0.9
     attempt_every: int = 3
     max_correction_m: float = 0.3
     correction_m_per_m: float = 0.05
