@@ -239,6 +239,7 @@ class RaceEnvSchema:
     standstill_s: float = num(ge=0)
     param_names: list[str] | None = MISSING
     imu_window: int = num(16, ge=1)
+    along_track: bool = False  # the along-track checks in the state (envs.race; not the paper's)
 
 
 # --- reward/ ------------------------------------------------------------------------------------
