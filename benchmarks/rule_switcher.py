@@ -88,8 +88,13 @@ def run_rule(
             wheel_speed=wheel.speed,
         )
     t0 = time.perf_counter()
+
+    def progress(row: dict[str, Any]) -> None:  # a long run says how far it got (stderr)
+        if row["index"] % 500 == 0:
+            print(f"{folder.name}: scan {row['index']}, lap {row['lap']}", file=sys.stderr)
+
     rows, records, _, _ = run_laps(
-        scenario, start_cfg.frontend, laps=laps, seed=seed, controller=controller
+        scenario, start_cfg.frontend, laps=laps, seed=seed, controller=controller, on_row=progress
     )
     metrics = lap_metrics(rows, records)
     fails = [r.first_failure_m for r in records if r.failed and r.first_failure_m is not None]
