@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from adaptive_slam.envs import ParamAdaptEnv, RewardConfig, SimulatedHallwaySource
-from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.slam import Slam2D
 
 # ms per unit of Slam2D's compute_cost (points × iterations), fitted on the hallway with
 # calibrate_cost_to_ms on the development machine; only the reward values depend on it

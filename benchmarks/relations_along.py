@@ -37,7 +37,7 @@ from adaptive_slam.datasets.log import on_scan_clock
 from adaptive_slam.geometry import se2
 from adaptive_slam.metrics import relations_metric
 from adaptive_slam.slam2d.config import Slam2DCommandConfig
-from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.slam import Slam2D
 
 
 def _run(cfg: Any) -> dict[str, Any]:

@@ -28,7 +28,7 @@ from adaptive_slam.datasets import read_scan_log
 from adaptive_slam.geometry import se2
 from adaptive_slam.paths import carmen_logs
 from adaptive_slam.slam2d.config import Slam2DConfig
-from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.slam import Slam2D
 
 RIGHT_M, RIGHT_DEG = 0.2, 3.0
 

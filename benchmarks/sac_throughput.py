@@ -25,7 +25,7 @@ import torch
 from adaptive_slam.trainers import OnlineSacTrainer, SacConfig
 
 from adaptive_slam.envs import ParamAdaptEnv, RewardConfig, SimulatedHallwaySource
-from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.slam import Slam2D
 
 # ms per unit of Slam2D's compute_cost, as benchmarks/env_steps.py (only rewards depend on it)
 COST_TO_MS_2D = 6.5e-4

@@ -40,8 +40,8 @@ def _child(log_path: str, overrides: list[str]) -> dict[str, Any]:
     from adaptive_slam.cli import _compose, load_log
     from adaptive_slam.config_build import build_dataclass
     from adaptive_slam.slam2d.config import Slam2DCommandConfig
-    from adaptive_slam.slam2d.pipeline import Slam2D
     from adaptive_slam.slam2d.run import resolve_odometry
+    from adaptive_slam.slam2d.slam import Slam2D
 
     cfg = build_dataclass(
         Slam2DCommandConfig, _compose("slam2d", [f"log={json.dumps(log_path)}", *overrides])

@@ -132,7 +132,7 @@ def test_the_wheel_noise_grows_with_the_motion_and_a_slip_drops_the_edge() -> No
     from adaptive_slam.datasets.scan import LaserScan
     from adaptive_slam.slam2d.config import Slam2DConfig
     from adaptive_slam.slam2d.keyframes import Keyframe
-    from adaptive_slam.slam2d.pipeline import Slam2D
+    from adaptive_slam.slam2d.slam import Slam2D
 
     base = Slam2DConfig()
     pg = base.pose_graph

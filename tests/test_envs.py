@@ -31,7 +31,7 @@ from adaptive_slam.icp2d.constrainability import (
 )
 from adaptive_slam.icp2d.target import TargetCloud
 from adaptive_slam.pipeline import ParamSpec, StepResult, clamp_params, missing_stats_keys
-from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.slam import Slam2D
 
 # 2D: a scan has ~360 points and an ICP takes ~1 ms (cost_to_ms measured on the hallway)
 REWARD_2D = RewardConfig(n_low=50, cost_to_ms=6.5e-4)

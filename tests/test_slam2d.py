@@ -30,8 +30,8 @@ from adaptive_slam.slam2d.filters import (
     scan_to_points,
     thin_points,
 )
-from adaptive_slam.slam2d.pipeline import Slam2D
 from adaptive_slam.slam2d.pose_graph import PoseGraph2D, PoseGraphConfig
+from adaptive_slam.slam2d.slam import Slam2D
 
 FloatArray = NDArray[np.float64]
 

@@ -29,7 +29,7 @@ from adaptive_slam.trainers import (
 from adaptive_slam.envs import ParamAdaptEnv, RewardConfig, SimulatedHallwaySource
 from adaptive_slam.envs.keyframe_gate import KeyframeGateEnv
 from adaptive_slam.errors import ConfigError, InputFormatError
-from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.slam import Slam2D
 
 # 2D: a scan has ~360 points and an ICP takes ~1 ms (as tests/test_envs.py)
 REWARD_2D = RewardConfig(n_low=50, cost_to_ms=6.5e-4)

@@ -10,7 +10,7 @@ import numpy as np
 from adaptive_slam.geometry import se2
 from adaptive_slam.sim import make_room, simulate_run
 from adaptive_slam.slam2d.config import Slam2DConfig
-from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.slam import Slam2D
 from adaptive_slam.slam2d.visibility import RangeView, seen_through_any
 
 

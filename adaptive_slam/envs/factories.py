@@ -2,7 +2,7 @@
 
 Plain, typed arguments in, a ready environment out, so that the environment classes never see a
 config (kiss-icp's ``get_*(config)`` style at the edge). Both run the 2D ICP SLAM
-(:class:`~adaptive_slam.slam2d.pipeline.Slam2D`) on the simulated laboratory-and-hallway loop
+(:class:`~adaptive_slam.slam2d.slam.Slam2D`) on the simulated laboratory-and-hallway loop
 (:class:`~adaptive_slam.envs.sources.SimulatedHallwaySource`); ``slam`` overrides fields of
 :class:`~adaptive_slam.slam2d.config.Slam2DConfig` (nested mappings, checked key by key).
 """
@@ -20,7 +20,7 @@ from adaptive_slam.envs.sources import SimulatedHallwaySource
 from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError
 from adaptive_slam.slam2d.config import Slam2DConfig
-from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.slam import Slam2D
 
 __all__ = ["make_slam2d_keyframe_env", "make_slam2d_param_env"]
 

@@ -46,7 +46,7 @@ from adaptive_slam.envs.sources import ScanSource
 from adaptive_slam.errors import ConfigError
 from adaptive_slam.geometry import se2
 from adaptive_slam.slam2d.config import Slam2DConfig
-from adaptive_slam.slam2d.pipeline import Slam2D, TrackedScan
+from adaptive_slam.slam2d.slam import Slam2D, TrackedScan
 
 FloatArray = NDArray[np.float64]
 

@@ -2,8 +2,8 @@
 
 from adaptive_slam.slam2d.config import LoopClosureConfig, Slam2DConfig, TrackingConfig
 from adaptive_slam.slam2d.filters import MapFilterConfig, ScanFilterConfig
-from adaptive_slam.slam2d.pipeline import Slam2D
 from adaptive_slam.slam2d.pose_graph import PoseGraph2D, PoseGraphConfig
+from adaptive_slam.slam2d.slam import Slam2D
 
 __all__ = [
     "LoopClosureConfig",

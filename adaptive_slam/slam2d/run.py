@@ -22,7 +22,7 @@ from adaptive_slam.slam2d.config import Slam2DConfig
 from adaptive_slam.slam2d.diagnostics import loop_diagnostics, reference_at
 from adaptive_slam.slam2d.filters import scan_to_points
 from adaptive_slam.slam2d.occupancy import build_grid, grid_metrics, write_map
-from adaptive_slam.slam2d.pipeline import Slam2D
+from adaptive_slam.slam2d.slam import Slam2D
 from adaptive_slam.slam2d.viewer import SlamViewer
 
 
