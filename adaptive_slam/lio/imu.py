@@ -22,16 +22,19 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class ImuNoiseModel:
-    """Continuous-time IMU densities the preintegration assumes (``ImuNoise`` units), each
-    multiplied by ``inflation`` (LIO-SAM inflates its IMU's datasheet values the same way, to
-    cover vibration and the zero-order hold); ``integration_sigma`` the position integration
-    noise (GTSAM's integrationCovariance, m/√Hz-like)."""
+    """Continuous-time IMU densities the preintegration assumes (``ImuNoise`` units): the white
+    noise densities multiplied by ``inflation`` (LIO-SAM inflates its IMU's datasheet values the
+    same way, to cover vibration and the zero-order hold), the bias random walks by
+    ``bias_walk_inflation`` (a separate knob: see ``LioConfig`` for what each choice did on the
+    tuning drives); ``integration_sigma`` the position integration noise (GTSAM's
+    integrationCovariance)."""
 
     acc_noise_density: float = ImuNoise.acc_noise_density
     gyro_noise_density: float = ImuNoise.gyro_noise_density
     acc_bias_random_walk: float = ImuNoise.acc_bias_random_walk
     gyro_bias_random_walk: float = ImuNoise.gyro_bias_random_walk
     inflation: float = 2.0
+    bias_walk_inflation: float = 1.0
     integration_sigma: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -42,11 +45,11 @@ class ImuNoiseModel:
     def params(self, gravity: float = 9.81) -> gtsam.PreintegrationCombinedParams:
         """GTSAM's combined preintegration parameters for these densities (z up)."""
         p = gtsam.PreintegrationCombinedParams.MakeSharedU(gravity)
-        k2 = self.inflation**2
+        k2, b2 = self.inflation**2, self.bias_walk_inflation**2
         p.setAccelerometerCovariance(np.eye(3) * k2 * self.acc_noise_density**2)
         p.setGyroscopeCovariance(np.eye(3) * k2 * self.gyro_noise_density**2)
-        p.setBiasAccCovariance(np.eye(3) * k2 * self.acc_bias_random_walk**2)
-        p.setBiasOmegaCovariance(np.eye(3) * k2 * self.gyro_bias_random_walk**2)
+        p.setBiasAccCovariance(np.eye(3) * b2 * self.acc_bias_random_walk**2)
+        p.setBiasOmegaCovariance(np.eye(3) * b2 * self.gyro_bias_random_walk**2)
         p.setIntegrationCovariance(np.eye(3) * self.integration_sigma**2)
         return p
 

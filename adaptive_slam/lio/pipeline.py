@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from adaptive_slam.datasets.pointcloud import PointCloudScan
-from adaptive_slam.errors import ConfigError
+from adaptive_slam.errors import ConfigError, RegistrationError
 from adaptive_slam.geometry import se3
 from adaptive_slam.lidar.features import FeatureConfig
 from adaptive_slam.lidar.registration import Submap, make_engine
@@ -103,7 +103,11 @@ class LioConfig:
     / 0.017 / 0.0086 m with × 5 / 10 / 20 / 50 (LiDAR-only 0.014 m): at the datasheet's
     densities the IMU factors outweigh the LiDAR odometry over a keyframe, and the small
     unresolved tilt and bias errors bend the trajectory; at × 50 the IMU smooths the LiDAR's
-    along-track jitter instead (LIO-SAM inflates its IMU's densities too). ``max_columns`` 512
+    along-track jitter instead (LIO-SAM inflates its IMU's densities too). The bias random walk
+    is inflated with them: over the whole drives, × 1 / 10 / 50 gave 04 1.80 / 1.18 / 0.008 m
+    and 00 0.035 / 0.064 / 0.151 m — a slow along-track divergence on 04's sparse country road
+    against the acc bias wandering (0.29 m/s²) in 00's right-angle turn at 4 m/s (sweeps
+    425–455); neither is solved, × 50 is kept. ``max_columns`` 512
     (every other of the 1024 columns) on the same sweeps: 0.0096 / 0.0060 m against 0.0086 /
     0.0128 m with every column, at 48–52 ms of CPU a sweep instead of 80–93.
 
@@ -133,7 +137,9 @@ class LioConfig:
     odometry_sigmas: tuple[float, float] = (1e-3, 1e-2)
     prior_pose_sigmas: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
     prior_bias_sigmas: tuple[float, float] = (0.02, 1e-3)
-    imu_noise: ImuNoiseModel = field(default_factory=lambda: ImuNoiseModel(inflation=50.0))
+    imu_noise: ImuNoiseModel = field(
+        default_factory=lambda: ImuNoiseModel(inflation=50.0, bias_walk_inflation=50.0)
+    )
     gravity: float = 9.81
     loop_submap_half_width: int = 25
     loop_fitness_max: float = 0.3
@@ -268,8 +274,7 @@ class LioSlam:
         kf = self.kf_state
         bias = kf.bias()
         # velocity at the last sweep: the keyframe's state carried forward by the IMU
-        t_kf = self.kf_stamp[-1]
-        pim = preintegrate(self.params, self.imu, t_kf, self.prev_stamp, bias)
+        pim = preintegrate(self.params, self.imu, self.kf_stamp[-1], self.prev_stamp, bias)
         v_prev = pim.predict(kf.nav_state(), bias).velocity()
         start = KeyframeState(self.pose, np.asarray(v_prev), kf.acc_bias, kf.gyro_bias)
         poses, vels = predict_poses(
@@ -343,6 +348,11 @@ class LioSlam:
         """Process one sweep; returns its pose (4, 4, world from sensor at the sweep start)."""
         start = time.perf_counter()
         guess, knots, rel = self._predict(scan)
+        if not (np.isfinite(guess).all() and np.isfinite(rel).all()):
+            raise RegistrationError(
+                f"lio: the state diverged at sweep {len(self.sweeps)} (t = {scan.stamp:.2f} s): "
+                "non-finite prediction"
+            )
         self._lap("predict", start)
         kept, clouds = self._clouds(scan, knots, rel)
         if self.pose is None:  # the first sweep is keyframe 0
@@ -570,6 +580,8 @@ class LioSlam:
         self.kf_poses = [c @ p for p in self.kf_poses]
         self.pose = c @ self.pose if self.pose is not None else None
         self.prev_pose = c @ self.prev_pose if self.prev_pose is not None else None
+        self.mid = c @ self.mid if self.mid is not None else None
+        self.prev_mid = c @ self.prev_mid if self.prev_mid is not None else None
         state = KeyframeState(self.kf_poses[0], turn.apply(v0), np.zeros(3), np.zeros(3))
         self.graph.add_first(state)
         self.kf_state = self.graph.state(0)
