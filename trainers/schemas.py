@@ -46,6 +46,7 @@ from adaptive_slam.config_build import Domain, field_domains
 from adaptive_slam.envs.factories import make_slam2d_keyframe_env, make_slam2d_param_env
 from adaptive_slam.envs.keyframe_gate import KeyframeRewardConfig
 from adaptive_slam.envs.param_adapt import Context, PoseObs
+from adaptive_slam.envs.race import make_race_env
 from adaptive_slam.envs.reward import RewardConfig
 from adaptive_slam.errors import ConfigError
 
@@ -177,7 +178,7 @@ def schema_of(target: Any, name: str, exclude: tuple[str, ...] = (), partial: bo
     (:func:`_schema_type`), default and declared domain (``config_build.domains``), so that the
     YAML, the schema and the code cannot disagree about a setting."""
     declared = field_domains(target)
-    path = f"{target.__module__}.{target.__qualname__}"
+    path = _installed_path(target)
     specs: list[tuple[str, Any, Any]] = [("_target_", str, field(default=path))]
     if partial:
         specs.append(("_partial_", bool, field(default=True)))
@@ -194,6 +195,17 @@ def schema_of(target: Any, name: str, exclude: tuple[str, ...] = (), partial: bo
     schema = dataclasses.make_dataclass(name, specs)
     schema.__doc__ = f"Made from :func:`{path}` (:func:`schema_of`)."
     return schema
+
+
+def _installed_path(target: Any) -> str:
+    """``target``'s dotted path under the installed ``adaptive_slam`` root: ``trainers`` and
+    ``modules`` sit at the repository root and import as ``adaptive_slam.trainers`` /
+    ``adaptive_slam.modules``; imported by their bare names (from a checkout), they would be a
+    second copy whose classes differ, so a ``_target_`` always names the installed one."""
+    module = str(target.__module__)
+    if module.split(".", 1)[0] in ("trainers", "modules"):
+        module = f"adaptive_slam.{module}"
+    return f"{module}.{target.__qualname__}"
 
 
 def _bounds(domain: Domain) -> dict[str, Any]:
@@ -219,27 +231,9 @@ ParamEnvSchema = schema_of(make_slam2d_param_env, "ParamEnvSchema")
 KeyframeEnvSchema = schema_of(make_slam2d_keyframe_env, "KeyframeEnvSchema")
 
 
-@dataclass
-class RaceEnvSchema:
-    """``env/race``: :func:`adaptive_slam.envs.race.make_race_env` (written out: that module is
-    being extended in parallel; ``schema_of(make_race_env, ...)`` once its domains are declared
-    on it)."""
-
-    _target_: str = "adaptive_slam.envs.race.make_race_env"
-    track: str = MISSING
-    frontend: Any = MISSING  # the env/frontend group's node, checked by FrontEndConfig
-    reward: Any = MISSING
-    context: Context = MISSING
-    seed: int = MISSING
-    laps: int = num(ge=1)
-    scenario: dict[str, Any] | None = MISSING
-    max_steps: int | None = num(ge=1)
-    map_cache: str | None = MISSING
-    pose_obs: PoseObs = MISSING
-    standstill_s: float = num(ge=0)
-    param_names: list[str] | None = MISSING
-    imu_window: int = num(16, ge=1)
-    along_track: bool = False  # the along-track checks in the state (envs.race; not the paper's)
+#: ``env/race``: made from :func:`adaptive_slam.envs.race.make_race_env` (``frontend`` is the
+#: ``env/frontend`` group's node, checked by ``FrontEndConfig`` before any work).
+RaceEnvSchema = schema_of(make_race_env, "RaceEnvSchema")
 
 
 # --- reward/ ------------------------------------------------------------------------------------

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from adaptive_slam.config_build import build_dataclass
-from adaptive_slam.envs.param_adapt import ParamAdaptEnv
+from adaptive_slam.config_build import NON_NEGATIVE, at_least, build_dataclass, domains
+from adaptive_slam.envs.param_adapt import Context, ParamAdaptEnv, PoseObs
 from adaptive_slam.envs.reward import RewardConfig
 from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError
@@ -192,17 +192,18 @@ class AlongTrackLocalizer(AdaptiveLocalizer):
 @env_traits(
     "observation", "imu", "imu_mask", "context", action=ActionKind.continuous, check=check_race_env
 )
+@domains(laps=at_least(1), max_steps=at_least(1), standstill_s=NON_NEGATIVE, imu_window=at_least(1))
 def make_race_env(
     track: str = "IMS",
     frontend: FrontEndConfig | Mapping[str, Any] | None = None,
     reward: RewardConfig | None = None,
-    context: str = "constrainability",
+    context: Context | str = Context.constrainability,
     seed: int = 0,
     laps: int = 1,
     scenario: dict[str, Any] | None = None,
     max_steps: int | None = None,
     map_cache: str | None = None,
-    pose_obs: str = "increment",
+    pose_obs: PoseObs | str = PoseObs.increment,
     standstill_s: float = 0.0,
     param_names: list[str] | None = None,
     imu_window: int = 16,
