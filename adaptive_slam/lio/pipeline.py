@@ -107,7 +107,9 @@ class LioConfig:
     is inflated with them: over the whole drives, × 1 / 10 / 50 gave 04 1.80 / 1.18 / 0.008 m
     and 00 0.035 / 0.064 / 0.151 m — a slow along-track divergence on 04's sparse country road
     against the acc bias wandering (0.29 m/s²) in 00's right-angle turn at 4 m/s (sweeps
-    425–455); neither is solved, × 50 is kept. ``max_columns`` 512
+    425–455); neither is solved, × 50 is kept. The local map rebuilt at every keyframe
+    (``map_every_keyframes`` 1, as LIO-SAM) rather than every other one: 04 0.0104 against
+    0.0080 m, 00 0.031 against 0.151 m (the lagging map in the turn). ``max_columns`` 512
     (every other of the 1024 columns) on the same sweeps: 0.0096 / 0.0060 m against 0.0086 /
     0.0128 m with every column, at 48–52 ms of CPU a sweep instead of 80–93.
 
@@ -132,7 +134,7 @@ class LioConfig:
     max_iterations: int = 30
     local_map_keyframes: int = 20
     imu_init_s: float = 1.0
-    map_every_keyframes: int = 2
+    map_every_keyframes: int = 1
     inlier_distance_m: float = 0.5
     odometry_sigmas: tuple[float, float] = (1e-3, 1e-2)
     prior_pose_sigmas: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
