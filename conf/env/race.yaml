@@ -10,17 +10,9 @@ defaults:
   - _self_
   - override /reward@_global_.reward: racing   # the top-level reward group (this file is package env)
 
+# Only what differs from make_race_env's defaults (the schema is made from its signature; every key,
+# with its default, is in its docstring and in `adaptive-slam train --cfg job`).
 _target_: adaptive_slam.envs.race.make_race_env
-track: IMS                   # a name of ../shared/data/tracks (embedded: IMS) or a TUMFTM csv
 reward: ${reward}
 context: ${controller.context}
 seed: ${seed}
-laps: 1                      # informational: an episode is one lap, trainer.total_steps the run
-scenario: null               # overrides of lidar.race_scenario.ScenarioConfig, e.g. {world: {seed: 3}}
-max_steps: null              # truncate episodes after this many scans
-map_cache: null              # prior-map cache folder (null: $ADAPTIVE_SLAM_CACHE or ~/.cache)
-pose_obs: increment          # increment | velocity | none
-standstill_s: 0.0            # standstill before the first lap (the paper's 5 s warm start)
-param_names: null            # controlled parameters (null: all of the front-end's param_space)
-imu_window: 16               # IMU samples per observation (the shared encoder's tokens; 10 per scan)
-along_track: false           # also the along-track checks (IMU / wheel-speed disagreement) in the state

@@ -8,15 +8,10 @@ defaults:
   - override /reward: keyframe
 
 env:
+  # Only what differs from make_slam2d_keyframe_env's defaults (the schema is made from its signature; every key,
+  # with its default, is in its docstring and in `adaptive-slam train --cfg job`).
   _target_: adaptive_slam.envs.factories.make_slam2d_keyframe_env
   seed: ${seed}
-  max_scans: null              # scans per episode (null: the whole loop, ~312)
-  max_steps: null              # decisions per episode (null: until the loop's end)
   reward: ${reward}
-  world_seed: 0
-  t_max: 16                    # motion tokens kept since the last keyframe (the IMU window)
-  max_keyframe_gap_m: null     # safety rule: keep a scan this far from the last keyframe (null: 3x rule)
-  max_keyframe_gap_rad: null
-  two_stage: false             # also keep what the built-in rule keeps (K = K^H ∪ RL)
   slam: {}                     # overrides of Slam2DConfig: +env.slam.tracking.mode=scan2scan
   device: ${device}

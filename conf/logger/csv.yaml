@@ -4,8 +4,7 @@ defaults:
   - csv_schema
   - _self_
 
+# Only what differs from RunLogger's defaults (the schema is made from its signature; every key,
+# with its default, is in its docstring and in `adaptive-slam train --cfg job`).
 _target_: adaptive_slam.trainers.run_logger.RunLogger
 _partial_: true
-plots: true
-fail_threshold_m: 3.0        # an episode fails when the position error exceeds this (the paper: 3 m)
-flush_every: 1000            # steps between CSV rewrites (and at every episode end)
