@@ -220,7 +220,11 @@ def make_race_env(
     standstill before the first lap; ``imu_window`` the IMU samples per observation (the
     ``imu`` / ``imu_mask`` / ``context`` tokens of the shared encoder; 10 per scan at 100 Hz IMU
     and 10 Hz scans, the rest padding); ``along_track`` adds the along-track checks to the
-    state (module docstring)."""
+    state (module docstring); ``max_steps`` truncates episodes after that many scans;
+    ``map_cache`` is the prior-map cache folder (``None``: ``$ADAPTIVE_SLAM_CACHE`` or
+    ``~/.cache``); ``pose_obs`` the pose part of the state (``increment``, ``velocity`` or
+    ``none``); ``param_names`` the controlled parameters (``None``: all of the front-end's
+    ``param_space``)."""
     del laps  # one episode per lap; the trainer decides how many steps to run
     fe = frontend_config(frontend, "env.frontend")  # checked before the (slow) map survey
     values: dict[str, Any] = {"track": track, **(scenario or {})}

@@ -4,8 +4,8 @@ defaults:
   - online_schema
   - _self_
 
-# Only what differs from run_online's defaults (the schema is made from its signature; every key,
-# with its default, is in its docstring and in `adaptive-slam train --cfg job`).
+# Only what differs from run_online's defaults (the schema is made from its signature and docstring;
+# `adaptive-slam train --cfg job` prints every key with its value).
 _target_: adaptive_slam.trainers.builders.run_online
 _partial_: true                  # the env, the controller and the logger are given at build time
 total_steps: 3000                # scans (a global count: a resumed run continues up to it)

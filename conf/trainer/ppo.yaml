@@ -4,8 +4,8 @@ defaults:
   - ppo_schema
   - _self_
 
-# Only what differs from run_ppo's defaults (the schema is made from its signature; every key,
-# with its default, is in its docstring and in `adaptive-slam train --cfg job`).
+# Only what differs from run_ppo's defaults (the schema is made from its signature and docstring;
+# `adaptive-slam train --cfg job` prints every key with its value).
 _target_: adaptive_slam.trainers.builders.run_ppo
 _partial_: true                  # the env, the controller and the logger are given at build time
 total_frames: 20000              # a global count: a resumed run continues up to it
