@@ -10,7 +10,7 @@ defaults:
   - _self_
   - override /reward@_global_.reward: racing   # the top-level reward group (this file is package env)
 
-# Only what differs from make_race_env's defaults (the schema is made from its signature and docstring;
+# Only what differs from make_race_env's defaults (the schema is made from its signature;
 # `adaptive-slam train --cfg job` prints every key with its value).
 _target_: adaptive_slam.envs.race.make_race_env
 reward: ${reward}

@@ -8,7 +8,7 @@ defaults:
   - override /reward: keyframe
 
 env:
-  # Only what differs from make_slam2d_keyframe_env's defaults (the schema is made from its signature and docstring;
+  # Only what differs from make_slam2d_keyframe_env's defaults (the schema is made from its signature;
   # `adaptive-slam train --cfg job` prints every key with its value).
   _target_: adaptive_slam.envs.factories.make_slam2d_keyframe_env
   seed: ${seed}

@@ -9,7 +9,7 @@ defaults:
   - override /reward: slam2d
 
 env:
-  # Only what differs from make_slam2d_param_env's defaults (the schema is made from its signature and docstring;
+  # Only what differs from make_slam2d_param_env's defaults (the schema is made from its signature;
   # `adaptive-slam train --cfg job` prints every key with its value).
   _target_: adaptive_slam.envs.factories.make_slam2d_param_env
   seed: ${seed}

@@ -4,7 +4,7 @@ defaults:
   - csv_schema
   - _self_
 
-# Only what differs from RunLogger's defaults (the schema is made from its signature and docstring;
+# Only what differs from RunLogger's defaults (the schema is made from its signature;
 # `adaptive-slam train --cfg job` prints every key with its value).
 _target_: adaptive_slam.trainers.run_logger.RunLogger
 _partial_: true

@@ -4,7 +4,7 @@ defaults:
   - ppo_schema
   - _self_
 
-# Only what differs from run_ppo's defaults (the schema is made from its signature and docstring;
+# Only what differs from run_ppo's defaults (the schema is made from its signature;
 # `adaptive-slam train --cfg job` prints every key with its value).
 _target_: adaptive_slam.trainers.builders.run_ppo
 _partial_: true                  # the env, the controller and the logger are given at build time
