@@ -4,7 +4,7 @@
     python benchmarks/lio_loops.py [--sweeps 700] [--seed 2]
 
 Three laps' worth of sweeps (32 × 512 LiDAR, 80 × 60 m block at up to 8 m/s) through
-``lio.pipeline.run`` with the default configuration; prints the ATE (evo, SE(3) Umeyama), the
+``lio.slam.run`` with the default configuration; prints the ATE (evo, SE(3) Umeyama), the
 keyframes, the loop attempts by source, the accepted ones and the wrong ones (the constraint
 more than 1 m or 5° from the true relative pose of the two keyframes; evaluation only).
 """
@@ -17,7 +17,7 @@ import numpy as np
 
 from adaptive_slam.apps.lio_run import WRONG_LOOP_DEG, WRONG_LOOP_M
 from adaptive_slam.geometry import se3
-from adaptive_slam.lio.pipeline import LioConfig, run
+from adaptive_slam.lio.slam import LioConfig, run
 from adaptive_slam.lio.synthetic import synthetic_drive
 from adaptive_slam.metrics.se3_errors import se3_errors
 from adaptive_slam.sim.lidar3d import LidarModel

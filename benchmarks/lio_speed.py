@@ -3,7 +3,7 @@ decision hooks.
 
     python benchmarks/lio_speed.py --data outputs/drives/04 --frames 150
 
-Runs ``adaptive_slam.lio.pipeline.LioSlam`` (defaults: LIO-SAM rules, GICP, one small_gicp
+Runs ``adaptive_slam.lio.slam.LioSlam`` (defaults: LIO-SAM rules, GICP, one small_gicp
 thread) over the first ``--frames`` sweeps of a drive folder (64 × 1024 sweeps from
 ``adaptive-slam simulate-drive``), the sweeps read into memory first (the reading is not
 counted, as ``benchmarks/lio_table.py`` counts its peers), and prints:
@@ -40,7 +40,7 @@ from adaptive_slam.lio.decisions import (
     KeyframeCandidate,
     LoopCandidate,
 )
-from adaptive_slam.lio.pipeline import LioConfig, LioSlam
+from adaptive_slam.lio.slam import LioConfig, LioSlam
 
 
 def uptime() -> str:

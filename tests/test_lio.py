@@ -21,7 +21,7 @@ from adaptive_slam.lio.decisions import HeuristicDecisions, KeyframeCandidate, L
 from adaptive_slam.lio.frontend import deskew
 from adaptive_slam.lio.graph import KeyframeGraph, KeyframeState, pose_sigmas
 from adaptive_slam.lio.imu import ImuNoiseModel, predict_poses, preintegrate, to_bias
-from adaptive_slam.lio.pipeline import LioConfig, LioSlam
+from adaptive_slam.lio.slam import LioConfig, LioSlam
 from adaptive_slam.lio.synthetic import rounded_rectangle, street_scene
 from adaptive_slam.sim.imu import ImuNoise, simulate_imu
 from adaptive_slam.sim.lidar3d import LidarModel, cast_scan

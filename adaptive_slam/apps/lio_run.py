@@ -3,7 +3,7 @@ as one output set.
 
 ``run_lio_command`` reads and checks every input before any work (the sequence through
 ``datasets.lio_sequence.read_lio_sequence``, the reference, ``frames``), runs
-``lio.pipeline.LioSlam`` over the sweeps, evaluates against the reference when there is one
+``lio.slam.LioSlam`` over the sweeps, evaluates against the reference when there is one
 (``--reference`` or the sequence's own ground truth) and writes, into a staging folder moved into
 place together (``atomic.OutputSet``): ``trajectory.tum``, ``trajectory.kitti`` (every sweep's
 pose at its start stamp), ``groundtruth.tum`` (with a reference, at the same stamps),
@@ -32,7 +32,7 @@ from adaptive_slam.atomic import OutputSet
 from adaptive_slam.errors import ConfigError, InputFormatError
 from adaptive_slam.geometry import se3
 from adaptive_slam.geometry.trajectory3d import Trajectory3D, read_kitti_poses, read_tum3d
-from adaptive_slam.lio.pipeline import LioConfig, LioSlam
+from adaptive_slam.lio.slam import LioConfig, LioSlam
 
 FloatArray = NDArray[np.float64]
 

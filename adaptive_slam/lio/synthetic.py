@@ -7,7 +7,7 @@ on both sides (random sizes and gaps from ``seed``) and a few poles; the drive i
 ``sim.imu.simulate_imu`` at the LiDAR (its own frame, z up, g = 9.81) and the sweeps
 ``sim.lidar3d.cast_scan`` with motion distortion. It holds the same fields as the drive reader's
 ``LioSequence`` (stamps, ``scan(i)``, ``imu``, ``groundtruth`` at sweep-start stamps,
-``sweep_period_s``), so the pipeline cannot tell them apart.
+``sweep_period_s``), so the LIO system cannot tell them apart.
 """
 
 from __future__ import annotations

@@ -66,7 +66,7 @@ BOOTSTRAP_ITERATIONS = 3
 
 
 class LioSource(Protocol):
-    """What the pipeline reads (``datasets.lio_sequence.LioSequence`` and
+    """What the LIO system reads (``datasets.lio_sequence.LioSequence`` and
     ``lio.synthetic.SyntheticLioSequence``): sweep-start ``stamps`` (K,), ``scan(i)`` with
     per-point ``times``, ``imu`` in the LiDAR frame, ``sweep_period_s``."""
 
@@ -79,7 +79,7 @@ class LioSource(Protocol):
 
 @dataclass(frozen=True)
 class LioConfig:
-    """Settings of the pipeline (metres, radians, seconds).
+    """Settings of the LIO system (metres, radians, seconds).
 
     Front-end: ``min_range_m`` / ``max_range_m`` crop each sweep, ``max_columns`` thins its
     columns (``frontend.registration_cloud``); ``features`` (LOAM-style
@@ -181,7 +181,7 @@ class LioConfig:
 
 @dataclass
 class SweepRecord:
-    """What the pipeline keeps of one sweep: its ``stamp``, the keyframe it hangs off
+    """What the LIO system keeps of one sweep: its ``stamp``, the keyframe it hangs off
     (``keyframe``: its own index for a keyframe) and its pose relative to that keyframe
     (identity for a keyframe), the registration's quality and the step's wall time."""
 
@@ -210,7 +210,7 @@ class LoopRecord:
 
 
 class LioSlam:
-    """The pipeline over one sequence's IMU (see the module docstring); call :meth:`step` with
+    """The LIO system over one sequence's IMU (see the module docstring); call :meth:`step` with
     each sweep in order, then read :meth:`trajectory`."""
 
     def __init__(
@@ -775,7 +775,7 @@ def _quat_xyzw(pose: FloatArray) -> FloatArray:
 def run(
     source: LioSource, config: LioConfig = LioConfig(), decisions: Decisions | None = None
 ) -> LioSlam:
-    """The pipeline over every sweep of ``source``; its wall time is in the sweep records."""
+    """The LIO system over every sweep of ``source``; its wall time is in the sweep records."""
     slam = LioSlam(source.imu if config.use_imu else None, config, decisions)
     for i in range(len(source.stamps)):
         slam.step(source.scan(i))
