@@ -94,8 +94,36 @@ def test_extra_context_must_be_in_the_stats() -> None:
         ParamAdaptEnv(lambda s: _Fake(), _Source(), extra_context=["gap", "gap"])
 
 
+class _GapFake(_Fake):
+    """Reports the scan index as ``wheel_v_gap`` too."""
+
+    def step(self, scan: Any) -> StepResult:
+        result = super().step(scan)
+        result.stats["wheel_v_gap"] = result.stats["gap"]
+        return result
+
+
+def test_the_gap_penalty_in_the_env() -> None:
+    reward = RewardConfig(w_gap=0.5, gap_m_s=1.5)
+    # a pipeline without the wheel-speed gap: refused on the episode's first scan
+    env = ParamAdaptEnv(lambda s: _Fake(), _Source(), reward)
+    with pytest.raises(ConfigError, match=r"reward\.w_gap=0\.5.*'wheel_v_gap'"):
+        env.reset()
+    env = ParamAdaptEnv(lambda s: _GapFake(), _Source(), reward, info_keys=True)
+    td = env.reset()
+    # the fake's paper terms: r_res 0, r_ICP 0.005·(20 − 5) = 0.075, r_ratio 0.8, r_const 0
+    want = {1: 0.0, 2: 0.5 * 0.5 / 1.5, 3: 0.5}  # gap = scan index: 1, 2, 3 m/s
+    for k in (1, 2, 3):
+        td["action"] = torch.zeros(1)
+        nxt = env.step(td)["next"]
+        assert env.last_info["reward_terms"]["p_gap"] == pytest.approx(want[k])
+        assert float(nxt["info"]["p_gap"]) == pytest.approx(want[k])
+        assert float(nxt["reward"]) == pytest.approx(0.875 - want[k])
+        td = nxt
+
+
 def test_the_race_env_schema_names_along_track() -> None:
-    from trainers.schemas import register_configs
+    from adaptive_slam.trainers.schemas import register_configs
 
     register_configs()
     with initialize_config_module("adaptive_slam.conf", version_base="1.3"):

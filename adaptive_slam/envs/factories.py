@@ -15,7 +15,7 @@ from typing import Any
 from adaptive_slam.config_build import POSITIVE, at_least, build_dataclass, domains
 from adaptive_slam.envs.keyframe_gate import KeyframeGateEnv, KeyframeRewardConfig
 from adaptive_slam.envs.param_adapt import Context, ParamAdaptEnv, PoseObs
-from adaptive_slam.envs.reward import RewardConfig
+from adaptive_slam.envs.reward import RewardConfig, check_gap_source
 from adaptive_slam.envs.sources import SimulatedHallwaySource
 from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError
@@ -39,7 +39,19 @@ def _source(
     return SimulatedHallwaySource(seed=seed, max_scans=max_scans, world_seed=world_seed)
 
 
-@env_traits("observation", action=ActionKind.continuous)
+def check_slam2d_param_env(node: Mapping[str, Any]) -> None:
+    """The cheap check of an ``env=slam2d_params`` node (``train`` runs it before any work): the
+    2D SLAM has no wheel-speed sensor, so no ``reward.w_gap`` penalty."""
+    reward = node.get("reward")
+    if isinstance(reward, Mapping):
+        check_gap_source(reward.get("w_gap", 0.0), False, _NO_GAP_2D)
+
+
+#: What a wheel-speed-gap penalty needs, said to a 2D-SLAM env's user.
+_NO_GAP_2D = "env=race with env.along_track=true (the 2D SLAM has no wheel-speed sensor)"
+
+
+@env_traits("observation", action=ActionKind.continuous, check=check_slam2d_param_env)
 @domains(max_scans=at_least(2), max_steps=at_least(1))
 def make_slam2d_param_env(
     seed: int = 0,
@@ -69,6 +81,8 @@ def make_slam2d_param_env(
             f"env.reward: the parameter-adaptation env takes a RewardConfig (reward=slam2d or "
             f"reward=racing), got {type(reward).__name__}"
         )
+    if reward is not None:
+        check_gap_source(reward.w_gap, False, _NO_GAP_2D)
     slam_config = _slam_config(slam)
     return ParamAdaptEnv(
         lambda _scans: Slam2D(slam_config),

@@ -46,7 +46,13 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from adaptive_slam.config_build import enum_value
-from adaptive_slam.envs.reward import TERM_KEYS, RewardConfig, racing_reward
+from adaptive_slam.envs.reward import (
+    GAP_KEY,
+    TERM_KEYS,
+    RewardConfig,
+    check_gap_source,
+    racing_reward,
+)
 from adaptive_slam.envs.sources import ScanSource
 from adaptive_slam.errors import ConfigError
 from adaptive_slam.geometry import se2, se3
@@ -330,6 +336,12 @@ class ParamAdaptEnv(EnvBase):
         self._score = np.zeros(self._state_score_dim)
         scan, info = first
         result = self.pipeline.step(scan)
+        # a reward term on a stat this pipeline does not report: refused on the first scan
+        check_gap_source(
+            self.reward_config.w_gap,
+            GAP_KEY in result.stats,
+            f"a pipeline that reports {GAP_KEY!r}",
+        )
         self._prev_pose = result.pose
         self._prev_time = _timestamp(info)
         self._score = self._read_score(result.stats)

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from adaptive_slam.config_build import NON_NEGATIVE, at_least, build_dataclass, domains
 from adaptive_slam.envs.param_adapt import Context, ParamAdaptEnv, PoseObs
-from adaptive_slam.envs.reward import RewardConfig
+from adaptive_slam.envs.reward import RewardConfig, check_gap_source
 from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError
 from adaptive_slam.lidar.along_track import AlongTrackCheck
@@ -83,7 +83,11 @@ def frontend_config(
 
 def check_race_env(node: Mapping[str, Any]) -> None:
     """Every check of an ``env=race`` node that needs neither the prior map nor a scan: the
-    front-end and the scenario (``train`` runs it before any work)."""
+    front-end, the scenario and a wheel-speed-gap penalty without ``along_track`` (``train``
+    runs it before any work)."""
+    reward = node.get("reward")
+    if isinstance(reward, Mapping):
+        check_gap_source(reward.get("w_gap", 0.0), bool(node.get("along_track", False)))
     frontend_config(node.get("frontend"), "env.frontend")
     values: dict[str, Any] = {"track": node.get("track", "IMS"), **(node.get("scenario") or {})}
     build_dataclass(ScenarioConfig, values, "env.scenario")
@@ -226,6 +230,8 @@ def make_race_env(
     ``none``); ``param_names`` the controlled parameters (``None``: all of the front-end's
     ``param_space``)."""
     del laps  # one episode per lap; the trainer decides how many steps to run
+    if reward is not None:
+        check_gap_source(reward.w_gap, along_track, "along_track=True")
     fe = frontend_config(frontend, "env.frontend")  # checked before the (slow) map survey
     values: dict[str, Any] = {"track": track, **(scenario or {})}
     scen_cfg = build_dataclass(ScenarioConfig, values, "env.scenario")

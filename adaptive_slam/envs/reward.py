@@ -1,12 +1,16 @@
 """The racing paper's reward (Sec. II-B) from two consecutive stats records of any pipeline.
 
-    r_t = clip(w_res·r_res + r_ICP + r_ratio − p_low + r_const, −1, 1)
+    r_t = clip(w_res·r_res + r_ICP + r_ratio − p_low − p_gap + r_const, −1, 1)
 
 with r_res = ρ_{t−1} − ρ_t (the residual improvement), r_ICP = k_icp·(budget − max(T_t, 0)) (the
 paper: 0.005·(20 − max(T_t^ICP, 0)), T in milliseconds), r_ratio = n_match / n_down (0 when
 n_down = 0), p_low = P_low when n_match < N_low (else 0) and r_const = (1/k)·Σ_i (c_{t,i} −
 c_{t−1,i}) over the k entries of the constrainability score (the paper's 1/6 for k = 6). The
 stats keys are the common schema of :data:`adaptive_slam.pipeline.STATS_KEYS`.
+
+p_gap is not the paper's: an optional penalty on a ground-truth-free failure precursor, the
+wheel-speed gap ``wheel_v_gap`` (the race env's ``along_track`` checks), off by default
+(``w_gap = 0``: p_gap = 0 and every reward is the paper's, bit for bit).
 """
 
 from __future__ import annotations
@@ -38,12 +42,16 @@ class TimeSource(str, Enum):
     compute_cost = "compute_cost"
 
 
+#: The stats key the p_gap term reads (the race env's ``along_track`` wheel-speed check, m/s).
+GAP_KEY = "wheel_v_gap"
+
 #: Keys of the terms record of :func:`racing_reward`, in order.
 TERM_KEYS: tuple[str, ...] = (
     "r_res",
     "r_icp",
     "r_ratio",
     "p_low",
+    "p_gap",
     "r_const",
     "t_icp_ms",
     "total",
@@ -60,6 +68,8 @@ TERM_KEYS: tuple[str, ...] = (
     p_low=FINITE,
     cost_to_ms=NON_NEGATIVE,
     clip=POSITIVE,
+    w_gap=NON_NEGATIVE,
+    gap_m_s=POSITIVE,
 )
 @dataclass(frozen=True)
 class RewardConfig:
@@ -73,6 +83,17 @@ class RewardConfig:
     the same run gives the same rewards on any machine and under any load); ``cost_to_ms`` is the
     pipeline's calibration in milliseconds per unit of compute cost (see
     :func:`calibrate_cost_to_ms`). ``clip``: the reward bound (the paper: 1).
+
+    ``w_gap`` / ``gap_m_s`` (not the paper's; ``w_gap = 0``, the default, switches it off): the
+    penalty p_gap = w_gap · min(max(g − gap_m_s, 0) / gap_m_s, 1) on the wheel-speed gap g
+    (``stats['wheel_v_gap']``, m/s; NaN, "not available yet", costs nothing). A ramp rather than
+    a step: the gap crosses the threshold on many scans that do not fail (false-positive rate
+    0.18 at 1.5 m/s, BENCHMARKS §9, session 10), so a gap just past it costs little, and the
+    critic sees a penalty that grows with the gap up to the full w_gap at twice the threshold
+    (3 m/s by default; a diverging estimate's gap of 5–10 m/s costs no more, so one bad scan
+    cannot outweigh the rest of the terms). The default threshold 1.5 m/s is session 10's
+    (Youden J on IMS, seed 0). With ``w_gap > 0`` the pipeline must report ``wheel_v_gap``
+    (the race env with ``env.along_track=true``); :func:`check_gap_source` refuses it otherwise.
     """
 
     w_res: float = 1.0
@@ -83,11 +104,30 @@ class RewardConfig:
     time_source: TimeSource | str = TimeSource.compute_cost
     cost_to_ms: float = 1.0
     clip: float = 1.0
+    w_gap: float = 0.0
+    gap_m_s: float = 1.5
 
     def __post_init__(self) -> None:
         source = enum_value(TimeSource, self.time_source, "reward.time_source")
         object.__setattr__(self, "time_source", source)
         check_domains(self, "reward")
+
+
+def check_gap_source(w_gap: Any, has_gap: bool, how: str = "env.along_track=true") -> None:
+    """Refuse (:class:`ConfigError` naming ``reward.w_gap``) a wheel-speed-gap penalty on an env
+    whose pipeline does not report ``wheel_v_gap``; ``how`` says what would provide it."""
+    if float(w_gap or 0.0) > 0.0 and not has_gap:
+        raise ConfigError(
+            f"reward.w_gap={w_gap}: the wheel-speed-gap penalty reads the stats' {GAP_KEY!r}, "
+            f"which needs {how}"
+        )
+
+
+def gap_penalty(gap: float, cfg: RewardConfig) -> float:
+    """p_gap = w_gap · min(max(gap − gap_m_s, 0) / gap_m_s, 1); 0 for a non-finite gap."""
+    if cfg.w_gap == 0.0 or not math.isfinite(gap):
+        return 0.0
+    return cfg.w_gap * min(max(gap - cfg.gap_m_s, 0.0) / cfg.gap_m_s, 1.0)
 
 
 def _finite(value: Any) -> bool:
@@ -118,7 +158,9 @@ def racing_reward(
     episode, where the difference terms r_res and r_const are 0; a previous record with non-finite
     ρ or c counts as absent). A ``stats`` record missing a key or holding NaN / inf in ρ, T, the
     counts or c is an invalid step — a failed registration, not a configuration error: its reward
-    is −clip with ``invalid`` = 1 and every other term 0 (the caller counts them)."""
+    is −clip with ``invalid`` = 1 and every other term 0 (the caller counts them). With
+    ``cfg.w_gap > 0`` a ``stats`` record without ``wheel_v_gap`` is a configuration error
+    (:class:`ConfigError` naming ``reward.w_gap``)."""
     terms = dict.fromkeys(TERM_KEYS, 0.0)
     if not _usable(stats, cfg):
         terms["reward"] = terms["total"] = -cfg.clip
@@ -151,6 +193,10 @@ def racing_reward(
         - terms["p_low"]
         + terms["r_const"]
     )
+    if cfg.w_gap > 0.0:  # off (the paper's reward): the sum above, untouched
+        check_gap_source(cfg.w_gap, GAP_KEY in stats, f"a pipeline that reports {GAP_KEY!r}")
+        terms["p_gap"] = gap_penalty(float(stats[GAP_KEY]), cfg)
+        total -= terms["p_gap"]
     terms["total"] = total
     reward = min(max(total, -cfg.clip), cfg.clip)
     terms["reward"] = reward

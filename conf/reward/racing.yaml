@@ -5,6 +5,8 @@
 # not given in the paper; a 3D scan keeps thousands of points), p_low 0.5, clip 1. T is the
 # compute-cost model of the 3D front-end, already in (model) milliseconds (cost_to_ms 1), so that
 # a run gives the same rewards on any machine; time_source=wall charges the measured ICP time.
+# Not the paper's, off (w_gap 0): reward.w_gap=W subtracts p_gap = W·min(max(g − gap_m_s, 0) /
+# gap_m_s, 1) for the wheel-speed gap g [m/s] of env.along_track=true (gap_m_s 1.5; BENCHMARKS §9).
 defaults:
   - racing_schema
   - _self_
