@@ -150,22 +150,37 @@ def cmd_slam2d(args: argparse.Namespace) -> int:
     from adaptive_slam.atomic import OutputSet
     from adaptive_slam.config_build import build_dataclass
     from adaptive_slam.datasets import read_relations
+    from adaptive_slam.errors import ConfigError
     from adaptive_slam.slam2d.config import Slam2DCommandConfig
     from adaptive_slam.slam2d.run import run_slam2d, write_outputs
-    from adaptive_slam.slam2d.viewer import SlamViewer
+    from adaptive_slam.slam2d.viewer import SlamViewer, check_display, log_extent
 
     cfg = build_dataclass(Slam2DCommandConfig, _compose("slam2d", _slam2d_overrides(args)))
     if cfg.localization.map is not None:
         return _localize_on_map(cfg)
+    ext = cfg.view_extent
+    if ext is not None and (len(ext) != 4 or not (ext[0] < ext[1] and ext[2] < ext[3])):
+        raise ConfigError(f"view_extent: [xmin, xmax, ymin, ymax] with min < max, not {ext}")
+    if cfg.view:
+        check_display()  # one line, exit 2, before the log is read
     with OutputSet(cfg.out) as outputs:  # the output location is proven before any work
         scan_log, reference = _log_and_reference(cfg)
         relations = read_relations(cfg.relations) if cfg.relations else None
         viewer = None
         if cfg.view or cfg.snapshot_every > 0:
             snap = outputs.path("snapshots") if cfg.snapshot_every > 0 else None
+            # the window redraws on a wall-clock budget; snapshots every N scans
             viewer = SlamViewer(
-                interactive=cfg.view, snapshot_dir=snap, every=cfg.snapshot_every or 5
+                interactive=cfg.view, snapshot_dir=snap, every=cfg.snapshot_every or 1
             )
+            extent = (
+                (ext[0], ext[1], ext[2], ext[3])
+                if ext is not None
+                else log_extent(scan_log, cfg.slam.scan_filter)
+            )
+            if extent is not None:  # fixed axes (they only grow): the frames read as an animation
+                viewer.set_extent(extent)
+            viewer.n_total = len(scan_log)
         try:
             run = run_slam2d(
                 scan_log,
@@ -181,7 +196,7 @@ def cmd_slam2d(args: argparse.Namespace) -> int:
             if viewer is not None:
                 viewer.close()
         if viewer is not None:
-            run.metrics["n_snapshots"] = viewer.n_snapshots
+            run.metrics.update(viewer.stats())
         _check_processed(run.metrics, cfg)
         with outputs.writing() as staging:
             written = write_outputs(run, staging, reference)

@@ -15,6 +15,8 @@ interpolate_odometry: true  # a CARMEN log's ODOM stream at each scan's timestam
                         # laser line's own odometry fields, the last reading before the scan)
 view: false             # live matplotlib window
 snapshot_every: 0       # >0: headless PNG snapshots every N scans under OUT/snapshots
+view_extent: null       # [xmin, xmax, ymin, ymax] m of the view and snapshots (null: from the
+                        # log's odometry); the limits still grow if the estimate leaves them
 progress: true
 seed: 0                 # seed of the simulated logs
 localization:           # --localize-on DIR: track the log on DIR/map.npy (no map update)

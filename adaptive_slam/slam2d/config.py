@@ -318,6 +318,7 @@ class Slam2DCommandConfig:
     interpolate_odometry: bool = True
     view: bool = False
     snapshot_every: int = 0
+    view_extent: list[float] | None = None
     progress: bool = True
     seed: int = 0
     slam: Slam2DConfig = field(default_factory=Slam2DConfig)

@@ -84,7 +84,7 @@ def run_slam2d(
             result = slam.step(scan)
             if not result.skipped:
                 processed.append(scan)
-            if viewer is not None:
+            if viewer is not None and viewer.wants(n):  # decimated: most scans draw nothing
                 points, _ = scan_to_points(scan, config.scan_filter)
                 viewer.update(slam, points, result.pose, n)
             bar.advance(task)
