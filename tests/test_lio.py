@@ -53,10 +53,14 @@ def _block_drive() -> Drive:
     return simulate_drive(rounded_rectangle(60.0, 40.0, 12.0), cfg, np.random.default_rng(0))
 
 
-def test_factor_graph_recovers_a_known_trajectory_and_bias() -> None:
+@pytest.mark.parametrize("bias_bound", [None, (1.0, 0.03)])
+def test_factor_graph_recovers_a_known_trajectory_and_bias(
+    bias_bound: tuple[float, float] | None,
+) -> None:
     """IMU with a constant unknown bias (no white noise) + exact relative-pose factors every
     0.5 s: iSAM2 recovers the bias (from a zero prior), the velocities (from a 0.6 m/s wrong
-    prior) and the poses."""
+    prior) and the poses — also with a zero-mean bias bound on every keyframe (an observable
+    bias inside the bound is not pulled to zero)."""
     drive = _block_drive()
     noise = ImuNoise(0.0, 0.0, 0.0, 0.0, acc_bias_init_std=0.1, gyro_bias_init_std=3e-3)
     imu = simulate_imu(drive, rate_hz=100.0, noise=noise, rng=np.random.default_rng(1))
@@ -65,7 +69,7 @@ def test_factor_graph_recovers_a_known_trajectory_and_bias() -> None:
     params = ImuNoiseModel().params()
     times = np.arange(0.0, 20.0, 0.5)
     truth, vel = drive.pose_at(times), drive.velocity_at(times)
-    graph = KeyframeGraph()
+    graph = KeyframeGraph(bias_bound_sigmas=bias_bound)
     graph.add_first(KeyframeState(truth[0], vel[0] + [0.5, -0.3, 0.1], np.zeros(3), np.zeros(3)))
     for k in range(1, len(times)):
         prev = graph.state(k - 1)
@@ -74,6 +78,8 @@ def test_factor_graph_recovers_a_known_trajectory_and_bias() -> None:
         guess = KeyframeState(nav.pose().matrix(), nav.velocity(), prev.acc_bias, prev.gyro_bias)
         graph.add_keyframe(guess, se3.between(truth[k - 1], truth[k]), pose_sigmas(1e-3, 1e-2), pim)
     states = [graph.state(k) for k in range(len(times))]
+    # priors on X0, V0, B0; IMU + odometry factor per keyframe; the bound on each later one
+    assert graph.n_factors == 3 + (2 + (bias_bound is not None)) * (len(times) - 1)
     last = states[-1]
     assert np.linalg.norm(last.acc_bias - true_ba) < 0.1 * np.linalg.norm(true_ba)
     assert np.linalg.norm(last.gyro_bias - true_bg) < 0.1 * np.linalg.norm(true_bg)
@@ -359,3 +365,14 @@ def test_bad_inputs_exit_2_with_one_line(
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err and "Traceback" not in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "key"),
+    [({"bias_bound_sigmas": (0.0, 1e-3)}, "bias_bound_sigmas"), ({"bias_bound_every": 0}, "every")],
+)
+def test_lio_config_refuses_a_bad_bias_bound(kwargs: dict[str, object], key: str) -> None:
+    from adaptive_slam.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=key):
+        LioConfig(**kwargs)  # type: ignore[arg-type]

@@ -1,7 +1,9 @@
 """The keyframe factor graph of the LIO back-end: GTSAM iSAM2 over Pose3 X(k), velocity V(k) and
 IMU bias B(k).
 
-Factors: priors on the first keyframe's pose, velocity and bias; a ``CombinedImuFactor`` (the
+Factors: priors on the first keyframe's pose, velocity and bias; optionally a zero-mean bias prior
+on every ``bias_bound_every``-th later keyframe (the IMU's turn-on bias spread: a bound on the
+bias's magnitude, whatever its random walk allows); a ``CombinedImuFactor`` (the
 ``PreintegratedCombinedMeasurements`` between two keyframes, bias random walk included) and a
 LiDAR-odometry ``BetweenFactorPose3`` between consecutive keyframes; loop-closure
 ``BetweenFactorPose3`` between any two. iSAM2 relinearises as LIO-SAM's (relinearizeThreshold
@@ -55,7 +57,9 @@ class KeyframeGraph:
     """iSAM2 over the keyframes (see the module docstring). ``use_imu=False`` keeps only the pose
     variables and the LiDAR factors (the LiDAR-only odometry of the same front-end).
     ``prior_pose_sigmas``: (roll and pitch rad, yaw rad, translation m) of the first pose's
-    prior; the velocity and bias priors are isotropic per block."""
+    prior; the velocity and bias priors are isotropic per block. ``bias_bound_sigmas`` (m/s²,
+    rad/s; ``None``: none): the zero-mean bias prior on every ``bias_bound_every``-th keyframe
+    after the first."""
 
     def __init__(
         self,
@@ -67,6 +71,8 @@ class KeyframeGraph:
         prior_acc_bias_sigma: float = 0.05,
         prior_gyro_bias_sigma: float = 5e-3,
         factorization: str = "QR",
+        bias_bound_sigmas: tuple[float, float] | None = None,
+        bias_bound_every: int = 1,
     ) -> None:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(relinearize_threshold)
@@ -85,6 +91,14 @@ class KeyframeGraph:
         self.prior_bias = gtsam.noiseModel.Diagonal.Sigmas(
             np.array([prior_acc_bias_sigma] * 3 + [prior_gyro_bias_sigma] * 3)
         )
+        self.bias_bound = (
+            None
+            if bias_bound_sigmas is None
+            else gtsam.noiseModel.Diagonal.Sigmas(
+                np.array([bias_bound_sigmas[0]] * 3 + [bias_bound_sigmas[1]] * 3)
+            )
+        )
+        self.bias_bound_every = max(int(bias_bound_every), 1)
         self.n_keyframes = 0
         self.n_factors = 0
         self.n_loop_factors = 0
@@ -125,6 +139,9 @@ class KeyframeGraph:
             graph.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
             values.insert(V(k), np.asarray(guess.velocity, float))
             values.insert(B(k), guess.bias())
+            if self.bias_bound is not None and k % self.bias_bound_every == 0:
+                zero = gtsam.imuBias.ConstantBias(np.zeros(3), np.zeros(3))
+                graph.add(gtsam.PriorFactorConstantBias(B(k), zero, self.bias_bound))
         self.n_keyframes = k + 1
         self._update(graph, values, 1)
         return k

@@ -113,6 +113,18 @@ class LioConfig:
     (every other of the 1024 columns) on the same sweeps: 0.0096 / 0.0060 m against 0.0086 /
     0.0128 m with every column, at 48–52 ms of CPU a sweep instead of 80–93.
 
+    ``bias_bound_sigmas`` (m/s², rad/s; ``None``: off, the default): a zero-mean bias prior on
+    every ``bias_bound_every``-th keyframe (``KeyframeGraph``), meant to stop the acc bias
+    absorbing a roll / pitch drift (g·sin(tilt), 5–8 m/s² on held-out drives 02 / 03, BENCHMARKS
+    "Held-out drives"). Measured on the tuning drives only (BENCHMARKS "Session 11: bounding the
+    accelerometer bias"): at the turn-on spreads (0.02, 1e-3) on every keyframe 00's first 1500
+    sweeps 0.072 m against 0.128 m and its first 500 0.015 against 0.019 m, but 04 0.113 against
+    0.0104 m; every bound from 0.02 to 1 m/s² (and the random walk × 1 or × 5 instead of × 50)
+    left 04 at 0.048–0.18 m, since 04's free bias holds the initialisation's 0.45° tilt error
+    rigidly (removed by the alignment) where a restrained one corrects it by bending the
+    trajectory. 00's first 1500 sweeps show no tilt drift (≤ 0.36°) with or without it, so the
+    drift it targets could not be reproduced on tuning data; it stays off.
+
     Loops: ``loop_submap_half_width`` keyframes around the candidate, ``loop_fitness_max``
     (PCL's fitness score, m²), verification correspondence distances ``loop_correspondence_m``
     (coarse to fine), ``scan_context`` settings. ``use_imu=False``: LiDAR-only odometry with
@@ -139,6 +151,8 @@ class LioConfig:
     odometry_sigmas: tuple[float, float] = (1e-3, 1e-2)
     prior_pose_sigmas: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
     prior_bias_sigmas: tuple[float, float] = (0.02, 1e-3)
+    bias_bound_sigmas: tuple[float, float] | None = None
+    bias_bound_every: int = 1
     imu_noise: ImuNoiseModel = field(
         default_factory=lambda: ImuNoiseModel(inflation=50.0, bias_walk_inflation=50.0)
     )
@@ -167,9 +181,17 @@ class LioConfig:
             "local_map_keyframes",
             "map_every_keyframes",
             "num_threads",
+            "bias_bound_every",
         ):
             if int(getattr(self, key)) < 1:
                 raise ConfigError(f"lio.{key}={getattr(self, key)!r}: must be >= 1")
+        if self.bias_bound_sigmas is not None and not all(
+            np.isfinite(v) and v > 0 for v in self.bias_bound_sigmas
+        ):
+            raise ConfigError(
+                f"lio.bias_bound_sigmas={self.bias_bound_sigmas!r}: must be two positive "
+                "numbers or None"
+            )
         if self.max_columns is not None and int(self.max_columns) < 1:
             raise ConfigError(f"lio.max_columns={self.max_columns!r}: must be >= 1 or None")
         if not 0 <= self.min_range_m < self.max_range_m:
@@ -232,6 +254,8 @@ class LioSlam:
             prior_pose_sigmas=config.prior_pose_sigmas,
             prior_acc_bias_sigma=config.prior_bias_sigmas[0],
             prior_gyro_bias_sigma=config.prior_bias_sigmas[1],
+            bias_bound_sigmas=config.bias_bound_sigmas,
+            bias_bound_every=config.bias_bound_every,
         )
         self.odometry_noise = pose_sigmas(*config.odometry_sigmas)
         self.local_map = LocalMap(
