@@ -1,0 +1,172 @@
+"""Benchmark: localization on a saved map, on the shared raw logs (issue 18 C).
+
+For each raw log (``../shared/data/raw2d/``: real scans, real wheel odometry) the first half of
+its scans is mapped with ``adaptive-slam slam2d``'s defaults (scan-to-map, loop closure, the
+odometry on) and the map written as the command writes it (``map.npy`` in a temporary folder,
+read back with ``read_saved_map``, as ``--localize-on DIR`` does); the second half is then
+localized on that map (no map update, no keyframes), starting from the mapping run's last pose
+— the robot drives on, where it was. The localized half is scored on the published relations
+(Kümmerle et al. 2009) whose two scans both lie in it, next to the SLAM of the whole log on the
+same relations (what mapping the second half as well gives). Optionally a kidnapped start:
+the localizer is given the map origin and must find itself with ``global_search``.
+
+Usage::
+
+    python benchmarks/localize_halves.py [--logs intel fr079 aces] [--kidnapped]
+        [--json outputs/localize_halves.json] [key=value ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RAW = ROOT / ".." / "shared" / "data" / "raw2d"
+RELATIONS = ROOT / ".." / "shared" / "data" / "relations"
+
+
+@dataclass
+class HalfResult:
+    log: str
+    n_map_scans: int
+    n_localized_scans: int
+    n_relations: int
+    map_points: int
+    localized: dict[str, float]
+    whole_slam: dict[str, float]
+    inlier_ratio_min: float
+    kept_prediction: int
+    correlative_used: int
+    seconds_map: float
+    seconds_localize: float
+    kidnapped: bool
+
+
+_KEYS = ("trans_mean_m", "trans_std_m", "rot_mean_deg", "rot_std_deg", "n_relations")
+
+
+def _stats(rel: Any) -> dict[str, float]:
+    d = rel.to_dict()
+    return {k: float(d[k]) for k in _KEYS}
+
+
+def run_log(name: str, overrides: list[str], kidnapped: bool) -> HalfResult:
+    from adaptive_slam.cli import _compose, load_log
+    from adaptive_slam.config_build import build_dataclass
+    from adaptive_slam.datasets import Relations, ScanLog, read_relations
+    from adaptive_slam.datasets.log import on_scan_clock
+    from adaptive_slam.metrics import relations_metric
+    from adaptive_slam.slam2d.config import Slam2DCommandConfig
+    from adaptive_slam.slam2d.localize_map import localize_log, read_saved_map
+    from adaptive_slam.slam2d.run import resolve_odometry, run_slam2d, write_outputs
+
+    path = RAW / f"{name}.clf.gz"
+    cfg = build_dataclass(
+        Slam2DCommandConfig, _compose("slam2d", [f"log={json.dumps(str(path))}", *overrides])
+    )
+    log = load_log(cfg.log, interpolate_odometry=cfg.interpolate_odometry)
+    config = resolve_odometry(cfg.slam, log)
+    rel = read_relations(RELATIONS / f"{name}.relations")
+    half = len(log) // 2
+    first = ScanLog(log.scans[:half], log.path)
+    second = ScanLog(log.scans[half:], log.path)
+
+    # the relations whose two scans are both in the second half
+    stamps = np.sort(np.array([s.timestamp for s in second.scans], dtype=float))
+
+    def inside(t: np.ndarray) -> np.ndarray:
+        i = np.clip(np.searchsorted(stamps, t), 1, len(stamps) - 1)
+        return np.minimum(np.abs(stamps[i] - t), np.abs(stamps[i - 1] - t)) <= 1e-3
+
+    keep = inside(rel.t1) & inside(rel.t2)
+    t1, t2, delta = rel.t1[keep], rel.t2[keep], rel.delta[keep]
+
+    start = time.perf_counter()
+    mapping = run_slam2d(first, config, progress=False)
+    seconds_map = time.perf_counter() - start
+    with tempfile.TemporaryDirectory() as tmp:
+        write_outputs(mapping, tmp)
+        map_points = read_saved_map(tmp)
+    initial = np.zeros(3) if kidnapped else mapping.trajectory.poses[-1]
+    start = time.perf_counter()
+    used, poses, loc, results = localize_log(
+        second, map_points, config, initial, global_search=kidnapped
+    )
+    seconds_loc = time.perf_counter() - start
+    localized = relations_metric(on_scan_clock(used, poses), t1, t2, delta)
+
+    whole = run_slam2d(log, config, progress=False, relations=Relations(t1, t2, delta))
+    whole_rel = {
+        k[len("relations_") :]: v for k, v in whole.metrics.items() if k.startswith("relations_")
+    }
+    ratios = np.array([r.inlier_ratio for r in results], dtype=float)
+    return HalfResult(
+        log=name,
+        n_map_scans=len(first),
+        n_localized_scans=len(second),
+        n_relations=int(keep.sum()),
+        map_points=int(len(map_points)),
+        localized=_stats(localized),
+        whole_slam={k: float(whole_rel[k]) for k in _KEYS},
+        inlier_ratio_min=float(np.nanmin(ratios)) if len(ratios) else float("nan"),
+        kept_prediction=int(loc.counters["n_prediction_kept"]),
+        correlative_used=int(loc.counters["n_correlative_used"]),
+        seconds_map=seconds_map,
+        seconds_localize=seconds_loc,
+        kidnapped=kidnapped,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--logs", nargs="+", default=["intel", "fr079", "aces"])
+    parser.add_argument(
+        "--kidnapped", action="store_true", help="start at the map origin, global search"
+    )
+    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("overrides", nargs="*", help="key=value of conf/slam2d.yaml")
+    args = parser.parse_args(argv)
+    for name in args.logs:
+        if (
+            not (RAW / f"{name}.clf.gz").is_file()
+            or not (RELATIONS / f"{name}.relations").is_file()
+        ):
+            print(
+                f"localize_halves: no {name}.clf.gz / {name}.relations under ../shared/data",
+                file=sys.stderr,
+            )
+            return 2
+    rows = [run_log(name, args.overrides, args.kidnapped) for name in args.logs]
+    print(
+        "| log | mapped scans | localized scans | relations in the 2nd half "
+        "| localized: trans mean ± std [m] | rot mean [°] "
+        "| SLAM of the whole log, same relations [m] | rot mean [°] | min inlier ratio "
+        "| scans kept at odometry | correlative searches | localize scans/s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        a, b = r.localized, r.whole_slam
+        print(
+            f"| {r.log} | {r.n_map_scans} | {r.n_localized_scans} | {int(a['n_relations'])} "
+            f"| {a['trans_mean_m']:.3f} ± {a['trans_std_m']:.3f} | {a['rot_mean_deg']:.2f} "
+            f"| {b['trans_mean_m']:.3f} ± {b['trans_std_m']:.3f} | {b['rot_mean_deg']:.2f} "
+            f"| {r.inlier_ratio_min:.2f} | {r.kept_prediction} | {r.correlative_used} "
+            f"| {r.n_localized_scans / r.seconds_localize:.0f} |"
+        )
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps([r.__dict__ for r in rows], indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
