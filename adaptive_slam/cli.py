@@ -247,6 +247,7 @@ def _localize_on_map(cfg: Any) -> int:
             reference=reference,
             global_search=cfg.localization.global_search,
             min_inlier_ratio=cfg.localization.min_inlier_ratio,
+            recent_scans=cfg.localization.recent_scans,
         )
         _check_processed(metrics, cfg)
         with outputs.writing() as staging:

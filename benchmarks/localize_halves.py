@@ -99,7 +99,13 @@ def run_log(name: str, overrides: list[str], kidnapped: bool) -> HalfResult:
     initial = np.zeros(3) if kidnapped else mapping.trajectory.poses[-1]
     start = time.perf_counter()
     used, poses, loc, results = localize_log(
-        second, map_points, config, initial, global_search=kidnapped
+        second,
+        map_points,
+        config,
+        initial,
+        global_search=kidnapped,
+        min_inlier_ratio=cfg.localization.min_inlier_ratio,
+        recent_scans=cfg.localization.recent_scans,
     )
     seconds_loc = time.perf_counter() - start
     localized = relations_metric(on_scan_clock(used, poses), t1, t2, delta)

@@ -171,3 +171,54 @@ def test_a_scan_that_sees_mostly_what_the_map_lacks_keeps_its_odometry_predictio
     np.testing.assert_allclose(pose_b, prediction, atol=1e-12)
     assert kept == 1
     assert poses[0.0][2] == 0 and np.hypot(*(poses[0.0][1] - prediction)[:2]) > 0.01
+
+
+def test_recent_scans_join_the_target_and_never_the_saved_map(map_dir: Path) -> None:
+    """``recent_scans`` = N: ICP's target is the saved map plus the last N localized scans in
+    the map frame (a ring buffer); the saved map itself is never changed; N = 0 is the map
+    alone."""
+    from adaptive_slam.slam2d.filters import scan_to_points
+    from adaptive_slam.slam2d.localize_map import MapLocalizer
+
+    mapping = simulate_run(make_room(0), seed=0)
+    drive = simulate_run(make_room(0), seed=3)
+    to_map = se2.inverse(mapping.ground_truth.poses[0])
+    start = se2.compose(to_map, drive.ground_truth.poses[SKIP])
+    config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
+    points = read_saved_map(map_dir)
+    loc = MapLocalizer(points.copy(), config, start, recent_scans=3)
+    sizes, poses = [], []
+    for scan in drive.scans[SKIP : SKIP + 5]:
+        result = loc.step(scan)
+        assert result is not None
+        poses.append(result.pose)
+        sizes.append(len(scan_to_points(scan, config.scan_filter)[0]))
+    np.testing.assert_array_equal(loc.map_points, points)
+    assert loc._with_recent is not None
+    # the map and the last three scans, each where it was localized
+    assert len(loc._with_recent.points) == len(points) + sum(sizes[-3:])
+    last = se2.transform_points(
+        poses[-1], scan_to_points(drive.scans[SKIP + 4], config.scan_filter)[0]
+    )
+    np.testing.assert_allclose(loc._with_recent.points[-len(last) :], last)
+    alone = MapLocalizer(points, config, start, recent_scans=0)
+    for scan in drive.scans[SKIP : SKIP + 5]:
+        alone.step(scan)
+    assert alone._with_recent is None
+
+
+def test_recent_scans_must_not_be_negative(
+    map_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = [
+        "slam2d",
+        "--log",
+        "sim:room",
+        "--localize-on",
+        str(map_dir),
+        "--out",
+        str(tmp_path / "x"),
+    ]
+    assert main([*argv, "--no-progress", "localization.recent_scans=-1"]) == 2
+    assert "localization.recent_scans" in one_line(capsys)
+    assert not (tmp_path / "x").exists()

@@ -25,6 +25,11 @@ from adaptive_slam.slam2d.pose_graph import PoseGraphConfig
 
 Mode = Literal["scan2scan", "scan2map"]
 
+#: ``localization.recent_scans``: the last localized scans ICP aligns to with the saved map
+#: (chosen on FR079's halves only: 3 / 10 / 30 gave 0.164 / 0.152 / 0.118 m mean relations
+#: error, against 1.046 m map-only; BENCHMARKS §3, session 11).
+RECENT_SCANS = 30
+
 
 @domains(
     fallback_margin=NON_NEGATIVE,
@@ -269,7 +274,13 @@ class Slam2DConfig:
         return self.tracking.mode == "scan2map"
 
 
-@domains(initial_x_m=FINITE, initial_y_m=FINITE, initial_theta_rad=FINITE, min_inlier_ratio=UNIT)
+@domains(
+    initial_x_m=FINITE,
+    initial_y_m=FINITE,
+    initial_theta_rad=FINITE,
+    min_inlier_ratio=UNIT,
+    recent_scans=NON_NEGATIVE,
+)
 @dataclass(frozen=True)
 class LocalizationConfig:
     """``slam2d --localize-on``: ``map`` is a ``slam2d`` output folder to localize on
@@ -278,8 +289,9 @@ class LocalizationConfig:
     origin). With ``global_search`` the initial pose is unknown (a kidnapped robot): the first
     scan is searched over the whole map. A scan whose best match has fewer than
     ``min_inlier_ratio`` of its points on the map keeps its (odometry) prediction: it sees
-    mostly what the map lacks, and a match would slide onto what the map has. See
-    :mod:`adaptive_slam.slam2d.localize_map`."""
+    mostly what the map lacks, and a match would slide onto what the map has. ICP aligns each
+    scan to the map together with the last ``recent_scans`` localized scans (0: the map alone).
+    See :mod:`adaptive_slam.slam2d.localize_map`."""
 
     map: str | None = None
     initial_x_m: float = 0.0
@@ -287,6 +299,7 @@ class LocalizationConfig:
     initial_theta_rad: float = 0.0
     global_search: bool = False
     min_inlier_ratio: float = 0.5
+    recent_scans: int = RECENT_SCANS
 
     @property
     def initial_pose(self) -> np.ndarray:

@@ -13,6 +13,15 @@ map lacks (a part the mapping run saw only from afar), ICP would slide it onto w
 (back along a corridor), and the prediction is kept instead. The map frame is the mapping
 run's: its first scan's sensor pose is the origin.
 
+With ``recent_scans`` = N > 0 (the default, :data:`~adaptive_slam.slam2d.config.RECENT_SCANS`)
+ICP aligns each scan to the saved map together with the last N localized scans (in the map frame,
+as localized; kept in memory only — the saved map is never changed and no keyframe is made), and
+the inlier ratio is taken on that same target. Where the robot sees what the saved map lacks
+(rooms the mapping run passed by), the recent scans hold the match the way scan-to-scan matching
+would, instead of letting it slide onto the little of the map in view; where the map is in view it
+anchors the pose. Measured on the shared raw logs, half mapped and half localized (BENCHMARKS §3,
+session 11). N = 0 is the map-only localizer.
+
 With ``global_search`` (a kidnapped robot: the initial pose is unknown), the first scan is
 searched over the whole map instead: the correlative search runs on a likelihood grid of the
 whole map, from start poses tiling the map's bounding box (two search windows apart) and every
@@ -23,6 +32,7 @@ poses; the one with the most inliers is the start.
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,7 +48,7 @@ from adaptive_slam.geometry.trajectory import Trajectory2D
 from adaptive_slam.icp2d.correlative import LikelihoodGrid, correlative_match
 from adaptive_slam.icp2d.matchers import register
 from adaptive_slam.icp2d.target import TargetCloud
-from adaptive_slam.slam2d.config import Slam2DConfig
+from adaptive_slam.slam2d.config import RECENT_SCANS, Slam2DConfig
 from adaptive_slam.slam2d.filters import scan_to_points
 
 FloatArray = NDArray[np.float64]
@@ -92,6 +102,7 @@ class MapLocalizer:
     initial_pose: FloatArray
     global_search: bool = False
     min_inlier_ratio: float = 0.0
+    recent_scans: int = RECENT_SCANS
     counters: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -102,6 +113,8 @@ class MapLocalizer:
         self._last_odom: FloatArray | None = None
         self._started = False
         self._whole: LikelihoodGrid | None = None
+        self._recent: deque[FloatArray] = deque(maxlen=max(self.recent_scans, 1))
+        self._with_recent: TargetCloud | None = None  # the map plus the recent scans
         for key in (
             "n_skipped_scans",
             "n_correlative",
@@ -143,6 +156,11 @@ class MapLocalizer:
         if self._started:
             self._motion = se2.between(self.pose, pose)
         self.pose, self._started = pose, True
+        if self.recent_scans > 0:
+            self._recent.append(se2.transform_points(pose, points))
+            self._with_recent = TargetCloud(
+                np.vstack([self.map_points, *self._recent]), t.icp.normal_neighbours
+            )
         return LocalizedScan(pose.copy(), ratio, used_correlative)
 
     def _predict(self, scan: LaserScan) -> tuple[FloatArray, float | None]:
@@ -158,9 +176,10 @@ class MapLocalizer:
 
     def _refine(self, points: FloatArray, guess: FloatArray) -> tuple[FloatArray, float, bool]:
         t = self.config.tracking
-        icp = register(points, self.target, guess, variant=t.variant, options=t.icp)
+        target = self.target if self._with_recent is None else self._with_recent
+        icp = register(points, target, guess, variant=t.variant, options=t.icp)
         pose = icp.transform if icp.success else guess
-        dist, _ = self.target.nearest(se2.transform_points(pose, points))
+        dist, _ = target.nearest(se2.transform_points(pose, points))
         return np.asarray(pose, dtype=float), float(np.mean(dist <= t.inlier_distance_m)), False
 
     def _correlative(
@@ -238,10 +257,13 @@ def localize_log(
     initial_pose: FloatArray,
     global_search: bool = False,
     min_inlier_ratio: float = 0.5,
+    recent_scans: int = RECENT_SCANS,
 ) -> tuple[list[LaserScan], FloatArray, MapLocalizer, list[LocalizedScan]]:
     """Localize every scan of ``log`` on ``map_points``: the scans used, their poses (M, 3),
     the localizer (its counters) and the per-scan results."""
-    loc = MapLocalizer(map_points, config, initial_pose, global_search, min_inlier_ratio)
+    loc = MapLocalizer(
+        map_points, config, initial_pose, global_search, min_inlier_ratio, recent_scans
+    )
     used: list[LaserScan] = []
     results: list[LocalizedScan] = []
     for scan in log.scans:
@@ -264,6 +286,7 @@ def localization_metrics(results: list[LocalizedScan], loc: MapLocalizer) -> dic
         "localization_correlative_used": loc.counters["n_correlative_used"],
         "localization_global_search": bool(loc.global_search),
         "localization_prediction_kept": loc.counters["n_prediction_kept"],
+        "localization_recent_scans": int(loc.recent_scans),
     }
 
 
@@ -302,6 +325,7 @@ def run_localization(
     reference: Trajectory2D | None = None,
     global_search: bool = False,
     min_inlier_ratio: float = 0.5,
+    recent_scans: int = RECENT_SCANS,
 ) -> tuple[Trajectory2D, dict[str, Any]]:
     """Localize ``log`` on ``map_points``; its trajectory (on the scans' time base, as the
     SLAM's) and the metrics record (with ATE/RPE against ``reference``)."""
@@ -311,7 +335,7 @@ def run_localization(
     config = resolve_odometry(config, log)
     start = time.perf_counter()
     used, poses, loc, results = localize_log(
-        log, map_points, config, initial_pose, global_search, min_inlier_ratio
+        log, map_points, config, initial_pose, global_search, min_inlier_ratio, recent_scans
     )
     seconds = time.perf_counter() - start
     trajectory = Trajectory2D(scan_times(used), poses)
