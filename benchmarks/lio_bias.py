@@ -11,7 +11,8 @@ Usage::
 
     python benchmarks/lio_bias.py --data outputs/drives/04 [--frames N] \\
         [--bias-bound ACC GYRO] [--bias-bound-every K] [--walk X] [--inflation X] \\
-        [--tilt-prior RAD] [--label TEXT] [--save FILE.npz]
+        [--tilt-prior RAD] [--imu-graph separate|joint] [--correction RAD M] \\
+        [--imu-window N] [--label TEXT] [--save FILE.npz]
 """
 
 from __future__ import annotations
@@ -49,6 +50,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--walk", type=float, help="ImuNoiseModel.bias_walk_inflation")
     ap.add_argument("--inflation", type=float, help="ImuNoiseModel.inflation")
     ap.add_argument("--tilt-prior", type=float, help="LioConfig.prior_pose_sigmas[0] (rad)")
+    ap.add_argument("--imu-graph", choices=("separate", "joint"), help="LioConfig.imu_graph")
+    ap.add_argument(
+        "--correction",
+        type=float,
+        nargs=2,
+        metavar=("RAD", "M"),
+        help="LioConfig.correction_sigmas (the separate IMU graph's pose priors)",
+    )
+    ap.add_argument("--imu-window", type=int, help="LioConfig.imu_window")
     ap.add_argument("--label", default="")
     ap.add_argument("--save", help="write the stamps, poses and reference poses to this .npz")
     args = ap.parse_args(argv)
@@ -64,6 +74,12 @@ def main(argv: list[str] | None = None) -> int:
         bias_bound_sigmas=tuple(args.bias_bound) if args.bias_bound else None,
         bias_bound_every=args.bias_bound_every,
     )
+    if args.imu_graph is not None:
+        cfg = replace(cfg, imu_graph=args.imu_graph)
+    if args.correction is not None:
+        cfg = replace(cfg, correction_sigmas=tuple(args.correction))
+    if args.imu_window is not None:
+        cfg = replace(cfg, imu_window=args.imu_window)
     if args.tilt_prior is not None:
         cfg = replace(cfg, prior_pose_sigmas=(args.tilt_prior, *cfg.prior_pose_sigmas[1:]))
     start = time.perf_counter()
@@ -89,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         "walk": cfg.imu_noise.bias_walk_inflation,
         "tilt_prior": cfg.prior_pose_sigmas[0],
         "inflation": cfg.imu_noise.inflation,
+        "imu_graph": cfg.imu_graph,
+        "correction": list(cfg.correction_sigmas),
         "init": slam.init_method,
         "ATE_T_m": round(float(run.metrics["ATE_T_m"]), 4),
         "ATE_T_percent": round(float(run.metrics["ATE_T_percent"]), 4),

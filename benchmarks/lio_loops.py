@@ -1,7 +1,7 @@
 """Loop closure of the heuristic LIO on the synthetic block of ``adaptive_slam.lio.synthetic``
 (the simulated KITTI drives 04 and 00's prefix hold no revisit).
 
-    python benchmarks/lio_loops.py [--sweeps 700] [--seed 2]
+    python benchmarks/lio_loops.py [--sweeps 700] [--seed 2] [--imu-graph separate|joint]
 
 Three laps' worth of sweeps (32 × 512 LiDAR, 80 × 60 m block at up to 8 m/s) through
 ``lio.slam.run`` with the default configuration; prints the ATE (evo, SE(3) Umeyama), the
@@ -27,10 +27,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sweeps", type=int, default=700)
     parser.add_argument("--seed", type=int, default=2)
+    parser.add_argument(
+        "--imu-graph", choices=("separate", "joint"), default="separate", help="LioConfig.imu_graph"
+    )
     args = parser.parse_args()
     lidar = LidarModel(n_rings=32, n_columns=512, max_range_m=80.0)
     seq = synthetic_drive(args.sweeps, seed=args.seed, width_m=80, height_m=60, lidar=lidar)
-    slam = run(seq, LioConfig())
+    slam = run(seq, LioConfig(imu_graph=args.imu_graph))
     stamps, poses = slam.trajectory()
     assert seq.groundtruth is not None
     m = se3_errors(seq.groundtruth, poses, stamps)

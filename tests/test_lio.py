@@ -87,6 +87,41 @@ def test_factor_graph_recovers_a_known_trajectory_and_bias(
     assert max(se3.translation_error(s.pose, t) for s, t in zip(states, truth, strict=True)) < 0.1
 
 
+def test_imu_graph_anchored_on_lidar_poses_recovers_bias_and_velocity() -> None:
+    """The separate IMU graph (LIO-SAM's imuPreintegration, ``LioConfig.imu_graph="separate"``):
+    nodes every 0.1 s held by priors at the poses (here the truth, with LIO-SAM's loose
+    correction noise) and the preintegrated IMU between them recover an unknown constant bias
+    and the velocities from a 0.6 m/s wrong prior; a new window started from the last node's
+    marginals (as LIO-SAM's reset) keeps the bias."""
+    drive = _block_drive()
+    noise = ImuNoise(0.0, 0.0, 0.0, 0.0, acc_bias_init_std=0.1, gyro_bias_init_std=3e-3)
+    imu = simulate_imu(drive, rate_hz=100.0, noise=noise, rng=np.random.default_rng(1))
+    true_ba, true_bg = imu.acc_bias[0], imu.gyro_bias[0]
+    params = ImuNoiseModel().params()
+    times = np.arange(0.0, 12.0, 0.1)
+    truth, vel = drive.pose_at(times), drive.velocity_at(times)
+    graph = KeyframeGraph(prior_pose_sigmas=(1e-3, 1e-3, 1e-3))
+    graph.add_first(KeyframeState(truth[0], vel[0] + [0.5, -0.3, 0.1], np.zeros(3), np.zeros(3)))
+    correction = pose_sigmas(0.05, 0.1)
+    for k in range(1, len(times)):
+        prev = graph.state(k - 1)
+        pim = preintegrate(params, imu, times[k - 1], times[k], prev.bias())
+        nav = pim.predict(prev.nav_state(), prev.bias())
+        guess = KeyframeState(truth[k], nav.velocity(), prev.acc_bias, prev.gyro_bias)
+        assert graph.add_anchored(guess, correction, pim) == k
+    assert graph.n_factors == 3 + 2 * (len(times) - 1)  # priors; pose prior + IMU per node
+    last = graph.state(len(times) - 1)
+    assert np.linalg.norm(last.acc_bias - true_ba) < 0.1 * np.linalg.norm(true_ba)
+    assert np.linalg.norm(last.gyro_bias - true_bg) < 0.1 * np.linalg.norm(true_bg)
+    assert np.linalg.norm(last.velocity - vel[-1]) < 0.05
+    v_noise, b_noise = graph.marginal_noise(len(times) - 1)
+    window = KeyframeGraph(prior_pose_sigmas=(0.05, 0.05, 0.1))
+    window.add_first(last, v_noise, b_noise)
+    assert np.allclose(window.state(0).acc_bias, last.acc_bias)
+    with pytest.raises(ValueError, match="IMU graph"):
+        KeyframeGraph(use_imu=False).add_anchored(guess, correction, pim)
+
+
 @pytest.mark.parametrize(
     ("noise", "tol_m", "tol_deg"), [(ImuNoise.noiseless(), 5e-3, 0.1), (ImuNoise(), 2e-2, 0.2)]
 )
@@ -287,6 +322,44 @@ def test_a_controller_takes_over_the_decisions(tiny_drive: Path) -> None:
     assert np.array_equal(again.trajectory()[1], slam.trajectory()[1])
 
 
+def test_separate_imu_graph_follows_the_sweeps_and_re_anchors_after_a_loop(
+    tiny_drive: Path,
+) -> None:
+    """With ``imu_graph="separate"`` the IMU graph gets a node at every sweep after the
+    initialisation, the keyframe graph none of the IMU factors; a loop's correction (here set by
+    hand: a 2 m shift and a 3° turn) starts a new window at the moved state, velocity turned
+    with it, bias kept; the window restarts when full."""
+    from adaptive_slam.datasets.lio_sequence import read_lio_sequence
+
+    seq = read_lio_sequence(tiny_drive)
+    slam = LioSlam(seq.imu, LioConfig(imu_window=12))
+    for i in range(15):
+        slam.step(seq.scan(i))
+    assert slam.imu_ready and slam.imu_graph is not None and slam.imu_state is not None
+    assert slam.graph.use_imu is False  # the keyframe graph: LiDAR odometry (and loops)
+    assert slam.imu_stamp == slam.sweeps[-1].stamp
+    before = slam.imu_state
+    turn = se3.make_pose(
+        np.array(
+            [[np.cos(0.05), -np.sin(0.05), 0.0], [np.sin(0.05), np.cos(0.05), 0.0], [0, 0, 1]]
+        ),
+        np.array([2.0, 0.0, 0.0]),
+    )
+    slam._imu_correction = turn
+    slam.step(seq.scan(15))
+    assert slam.imu_graph.n_keyframes == 2  # the moved first node + this sweep's
+    # the first node starts at the moved state; the sweep's node (at the unmoved LiDAR pose,
+    # the correction was set by hand) pulls it back part of the way within the loose priors
+    first = slam.imu_graph.state(0)
+    assert se3.translation_error(first.pose, before.pose) > 0.5
+    assert np.linalg.norm(first.acc_bias - before.acc_bias) < 0.05
+    for i in range(16, 27):
+        slam.step(seq.scan(i))
+    assert slam.imu_graph.n_keyframes < 12
+    rows = slam.keyframe_table()
+    assert all("ba_x" in r for r in rows) and len(rows) == len(slam.kf_sweep)
+
+
 def test_end_to_end_through_the_cli(
     tiny_drive: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -369,7 +442,13 @@ def test_bad_inputs_exit_2_with_one_line(
 
 @pytest.mark.parametrize(
     ("kwargs", "key"),
-    [({"bias_bound_sigmas": (0.0, 1e-3)}, "bias_bound_sigmas"), ({"bias_bound_every": 0}, "every")],
+    [
+        ({"bias_bound_sigmas": (0.0, 1e-3)}, "bias_bound_sigmas"),
+        ({"bias_bound_every": 0}, "every"),
+        ({"imu_graph": "both"}, "imu_graph"),
+        ({"imu_window": 1}, "imu_window"),
+        ({"correction_sigmas": (0.05, -1.0)}, "correction_sigmas"),
+    ],
 )
 def test_lio_config_refuses_a_bad_bias_bound(kwargs: dict[str, object], key: str) -> None:
     from adaptive_slam.errors import ConfigError

@@ -105,15 +105,24 @@ class KeyframeGraph:
         self.last_update_ms = 0.0
         self.estimate = gtsam.Values()
 
-    def add_first(self, state: KeyframeState) -> None:
-        """Keyframe 0 with priors on its pose, velocity and bias."""
+    def add_first(
+        self,
+        state: KeyframeState,
+        velocity_noise: gtsam.noiseModel.Base | None = None,
+        bias_noise: gtsam.noiseModel.Base | None = None,
+    ) -> None:
+        """Keyframe 0 with priors on its pose, velocity and bias (the velocity and bias priors'
+        noise: ``velocity_noise`` / ``bias_noise`` when given, e.g. the marginals of a previous
+        window's last keyframe; the constructor's otherwise)."""
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         pose = gtsam.Pose3(state.pose)
         graph.add(gtsam.PriorFactorPose3(X(0), pose, self.prior_pose))
         values.insert(X(0), pose)
         if self.use_imu:
-            graph.add(gtsam.PriorFactorVector(V(0), state.velocity, self.prior_velocity))
-            graph.add(gtsam.PriorFactorConstantBias(B(0), state.bias(), self.prior_bias))
+            v_noise = velocity_noise or self.prior_velocity
+            b_noise = bias_noise or self.prior_bias
+            graph.add(gtsam.PriorFactorVector(V(0), state.velocity, v_noise))
+            graph.add(gtsam.PriorFactorConstantBias(B(0), state.bias(), b_noise))
             values.insert(V(0), np.asarray(state.velocity, float))
             values.insert(B(0), state.bias())
         self._update(graph, values, 1)
@@ -145,6 +154,37 @@ class KeyframeGraph:
         self.n_keyframes = k + 1
         self._update(graph, values, 1)
         return k
+
+    def add_anchored(
+        self,
+        guess: KeyframeState,
+        pose_noise: gtsam.noiseModel.Base,
+        pim: gtsam.PreintegratedCombinedMeasurements,
+    ) -> int:
+        """Keyframe k = ``n_keyframes`` of an IMU graph anchored on the LiDAR poses (LIO-SAM's
+        ``imuPreintegration``): a prior at ``guess.pose`` (the LiDAR odometry's pose, noise
+        ``pose_noise``: LIO-SAM's correction noise) and the preintegrated IMU ``pim`` from
+        keyframe k − 1, no between factor; returns k."""
+        if not self.use_imu:
+            raise ValueError("add_anchored needs an IMU graph (use_imu=True)")
+        k = self.n_keyframes
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        pose = gtsam.Pose3(guess.pose)
+        graph.add(gtsam.PriorFactorPose3(X(k), pose, pose_noise))
+        graph.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
+        values.insert(X(k), pose)
+        values.insert(V(k), np.asarray(guess.velocity, float))
+        values.insert(B(k), guess.bias())
+        self.n_keyframes = k + 1
+        self._update(graph, values, 1)
+        return k
+
+    def marginal_noise(self, k: int) -> tuple[gtsam.noiseModel.Base, gtsam.noiseModel.Base]:
+        """Gaussian noise models of keyframe ``k``'s velocity and bias marginals (what LIO-SAM
+        carries into a new IMU graph when it resets one)."""
+        v = self.isam.marginalCovariance(V(k))
+        b = self.isam.marginalCovariance(B(k))
+        return gtsam.noiseModel.Gaussian.Covariance(v), gtsam.noiseModel.Gaussian.Covariance(b)
 
     def add_loop(self, i: int, j: int, relative: FloatArray, variance: float) -> None:
         """A loop-closure factor: keyframe j seen from keyframe i is ``relative`` (4, 4), with an

@@ -64,6 +64,13 @@ FloatArray = NDArray[np.float64]
 #: Rounds of the second sweep's bootstrap (see ``LioSlam._bootstrap``).
 BOOTSTRAP_ITERATIONS = 3
 
+#: Where the IMU factors go (``LioConfig.imu_graph``): "separate", LIO-SAM's design — the
+#: keyframe graph holds the LiDAR odometry and the loops, and a second iSAM2 graph over every
+#: registered sweep (LIO-SAM's ``imuPreintegration``) holds the IMU factors anchored by priors
+#: at the LiDAR poses and gives the prediction its velocity and bias; "joint": one graph with
+#: the IMU factors between the keyframes (the first version; BENCHMARKS §12).
+IMU_GRAPHS = ("separate", "joint")
+
 
 class LioSource(Protocol):
     """What the LIO system reads (``datasets.lio_sequence.LioSequence`` and
@@ -132,6 +139,9 @@ class LioConfig:
     ``num_threads`` for small_gicp."""
 
     use_imu: bool = True
+    imu_graph: str = "separate"
+    correction_sigmas: tuple[float, float] = (0.05, 0.1)
+    imu_window: int = 100
     loops: bool = True
     engine: str = "gicp"
     num_threads: int = 1
@@ -185,6 +195,16 @@ class LioConfig:
         ):
             if int(getattr(self, key)) < 1:
                 raise ConfigError(f"lio.{key}={getattr(self, key)!r}: must be >= 1")
+        if self.imu_graph not in IMU_GRAPHS:
+            raise ConfigError(
+                f"lio.imu_graph={self.imu_graph!r}: must be one of {', '.join(IMU_GRAPHS)}"
+            )
+        if int(self.imu_window) < 2:
+            raise ConfigError(f"lio.imu_window={self.imu_window!r}: must be >= 2")
+        if not all(np.isfinite(v) and v > 0 for v in self.correction_sigmas):
+            raise ConfigError(
+                f"lio.correction_sigmas={self.correction_sigmas!r}: must be two positive numbers"
+            )
         if self.bias_bound_sigmas is not None and not all(
             np.isfinite(v) and v > 0 for v in self.bias_bound_sigmas
         ):
@@ -249,8 +269,9 @@ class LioSlam:
         self.log = DecisionLog()
         self.engine = make_engine(config.engine, config.num_threads)
         self.params = config.imu_noise.params(config.gravity)
+        self.separate = config.use_imu and config.imu_graph == "separate"
         self.graph = KeyframeGraph(
-            use_imu=config.use_imu,
+            use_imu=config.use_imu and not self.separate,
             prior_pose_sigmas=config.prior_pose_sigmas,
             prior_acc_bias_sigma=config.prior_bias_sigmas[0],
             prior_gyro_bias_sigma=config.prior_bias_sigmas[1],
@@ -258,6 +279,14 @@ class LioSlam:
             bias_bound_every=config.bias_bound_every,
         )
         self.odometry_noise = pose_sigmas(*config.odometry_sigmas)
+        # the separate IMU graph (``IMU_GRAPHS``): its window, its last node's state and stamp,
+        # a correction to re-anchor it on (after a loop), the states at the keyframes' stamps
+        self.correction_noise = pose_sigmas(*config.correction_sigmas)
+        self.imu_graph: KeyframeGraph | None = None
+        self.imu_state: KeyframeState | None = None
+        self.imu_stamp = -np.inf
+        self._imu_correction: FloatArray | None = None
+        self.kf_imu: dict[float, KeyframeState] = {}
         self.local_map = LocalMap(
             config.local_map_keyframes, config.map_voxel_m, config.num_threads
         )
@@ -296,12 +325,17 @@ class LioSlam:
     def _imu_prediction(self, stamp: float, knots: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Poses at ``stamp + knots`` propagated from the last sweep's pose, with the velocity
         there from the last keyframe's state; the velocity at ``stamp``."""
-        assert self.imu is not None and self.kf_state is not None and self.pose is not None
-        kf = self.kf_state
+        assert self.imu is not None and self.pose is not None
+        kf, kf_stamp = self.kf_state, self.kf_stamp[-1]
+        if self.separate:
+            kf, kf_stamp = self.imu_state, self.imu_stamp
+        assert kf is not None
         bias = kf.bias()
-        # velocity at the last sweep: the keyframe's state carried forward by the IMU
-        pim = preintegrate(self.params, self.imu, self.kf_stamp[-1], self.prev_stamp, bias)
-        v_prev = pim.predict(kf.nav_state(), bias).velocity()
+        # velocity at the last sweep: the anchor's state carried forward by the IMU
+        v_prev = kf.velocity
+        if self.prev_stamp > kf_stamp:
+            pim = preintegrate(self.params, self.imu, kf_stamp, self.prev_stamp, bias)
+            v_prev = np.asarray(pim.predict(kf.nav_state(), bias).velocity())
         start = KeyframeState(self.pose, np.asarray(v_prev), kf.acc_bias, kf.gyro_bias)
         poses, vels = predict_poses(
             self.params, self.imu, start.nav_state(), self.prev_stamp, bias, stamp + knots
@@ -403,7 +437,56 @@ class LioSlam:
         self.prev_mid, self.mid = self.mid, pose @ _motion_at(knots, rel, 0.5 * knots[-1])
         self._decide_keyframe(scan, pose, clouds, ratio, fitness, conv, iters, start)
         assert self.pose is not None
+        if self.separate and self.imu_ready and scan.stamp > self.imu_stamp:
+            lap = time.perf_counter()
+            self._imu_update(scan.stamp, self.pose)
+            self._lap("imu_graph", lap)
+            self.sweeps[-1].step_ms = 1e3 * (time.perf_counter() - start)
         return self.pose
+
+    # ------------------------------------------------------------------ the separate IMU graph
+    def _new_imu_graph(self, tilt: float, yaw: float, trans: float) -> KeyframeGraph:
+        return KeyframeGraph(
+            use_imu=True,
+            prior_pose_sigmas=(tilt, yaw, trans),
+            prior_acc_bias_sigma=self.cfg.prior_bias_sigmas[0],
+            prior_gyro_bias_sigma=self.cfg.prior_bias_sigmas[1],
+            bias_bound_sigmas=self.cfg.bias_bound_sigmas,
+            bias_bound_every=self.cfg.bias_bound_every,
+        )
+
+    def _imu_node(self, stamp: float, pose: FloatArray) -> None:
+        """One node of the IMU graph at ``stamp``, anchored at the LiDAR ``pose``."""
+        assert self.imu is not None and self.imu_graph is not None and self.imu_state is not None
+        bias = self.imu_state.bias()
+        pim = preintegrate(self.params, self.imu, self.imu_stamp, stamp, bias)
+        nav = pim.predict(self.imu_state.nav_state(), bias)
+        guess = KeyframeState(
+            pose, np.asarray(nav.velocity()), self.imu_state.acc_bias, self.imu_state.gyro_bias
+        )
+        n = self.imu_graph.add_anchored(guess, self.correction_noise, pim)
+        self.imu_state, self.imu_stamp = self.imu_graph.state(n), stamp
+        if self.kf_stamp and stamp == self.kf_stamp[-1]:
+            self.kf_imu[stamp] = self.imu_state
+
+    def _imu_update(self, stamp: float, pose: FloatArray) -> None:
+        """The sweep's node; first a new window when the last is full (LIO-SAM resets its IMU
+        graph every 100 nodes) or after a loop moved the poses: its first node is the last
+        one's state (moved by the loop's correction) with the last one's velocity and bias
+        marginals as priors, the pose held at the correction noise."""
+        assert self.imu_graph is not None and self.imu_state is not None
+        if self.imu_graph.n_keyframes >= self.cfg.imu_window or self._imu_correction is not None:
+            last = self.imu_state
+            v_noise, b_noise = self.imu_graph.marginal_noise(self.imu_graph.n_keyframes - 1)
+            move = np.eye(4) if self._imu_correction is None else self._imu_correction
+            first = KeyframeState(
+                move @ last.pose, move[:3, :3] @ last.velocity, last.acc_bias, last.gyro_bias
+            )
+            rot, trans = self.cfg.correction_sigmas
+            self.imu_graph = self._new_imu_graph(rot, rot, trans)
+            self.imu_graph.add_first(first, v_noise, b_noise)
+            self.imu_state, self._imu_correction = self.imu_graph.state(0), None
+        self._imu_node(stamp, pose)
 
     def _first(self, stamp: float, pose: FloatArray, clouds: FloatArray) -> None:
         self.pose, self.prev_stamp = pose, stamp
@@ -484,7 +567,8 @@ class LioSlam:
             iterations=iters,
             n_keyframes=len(self.kf_poses),
             n_factors=self.graph.n_factors,
-            last_optimisation_ms=self.graph.last_update_ms,
+            last_optimisation_ms=self.graph.last_update_ms
+            + (self.imu_graph.last_update_ms if self.imu_graph is not None else 0.0),
             loop_attempts=len(self.loops),
         )
         if not self.log.keyframe(self.hooks, candidate, hook_start):
@@ -535,7 +619,7 @@ class LioSlam:
             self.scan_db.add(clouds)
             self.kf_poses.append(pose)
             return len(self.kf_poses) - 1
-        if self.cfg.use_imu:
+        if self.cfg.use_imu and not self.separate:
             assert self.kf_state is not None and self.imu is not None
             pim = preintegrate(
                 self.params, self.imu, self.kf_stamp[-1], stamp, self.kf_state.bias()
@@ -549,8 +633,9 @@ class LioSlam:
         self.kf_stamp.append(stamp)
         self.kf_clouds.append(clouds)
         self.scan_db.add(clouds)
-        self.kf_state = self.graph.state(k)
-        self.kf_poses.append(self.kf_state.pose)
+        if not self.separate:
+            self.kf_state = self.graph.state(k)
+        self.kf_poses.append(self.graph.state(k).pose)
         self.kf_poses[k - 1] = self.graph.state(k - 1).pose
         return k
 
@@ -609,9 +694,12 @@ class LioSlam:
         self.mid = c @ self.mid if self.mid is not None else None
         self.prev_mid = c @ self.prev_mid if self.prev_mid is not None else None
         state = KeyframeState(self.kf_poses[0], turn.apply(v0), np.zeros(3), np.zeros(3))
+        self.imu_ready = True
+        if self.separate:
+            self._initialise_separate(state, stamps, [c @ p for p in poses])
+            return
         self.graph.add_first(state)
         self.kf_state = self.graph.state(0)
-        self.imu_ready = True
         for k in range(1, len(self.kf_poses)):
             pim = preintegrate(
                 self.params, self.imu, self.kf_stamp[k - 1], self.kf_stamp[k], self.kf_state.bias()
@@ -624,6 +712,31 @@ class LioSlam:
             self.graph.add_keyframe(guess, odometry, self.odometry_noise, pim)
             self.kf_state = self.graph.state(k)
         self.kf_poses = list(self.graph.poses())
+        self._loop_closed = True  # rebuild the local map from the new poses
+
+    def _initialise_separate(
+        self, first: KeyframeState, stamps: FloatArray, poses: list[FloatArray]
+    ) -> None:
+        """The separate graphs over the initialisation window: the keyframe graph on the
+        (levelled) LiDAR-odometry poses, the IMU graph over every sweep of the window from
+        ``first`` (the first sweep's levelled pose and fitted velocity, zero bias)."""
+        zero = np.zeros(3)
+        self.graph.add_first(KeyframeState(self.kf_poses[0], zero, zero, zero))
+        for k in range(1, len(self.kf_poses)):
+            odometry = se3.between(self.kf_poses[k - 1], self.kf_poses[k])
+            guess = KeyframeState(self.kf_poses[k], zero, zero, zero)
+            self.graph.add_keyframe(guess, odometry, self.odometry_noise, None)
+        self.kf_poses = list(self.graph.poses())
+        tilt, yaw, trans = self.cfg.prior_pose_sigmas
+        self.imu_graph = self._new_imu_graph(tilt, yaw, trans)
+        self.imu_graph.add_first(first)
+        self.imu_state, self.imu_stamp = self.imu_graph.state(0), float(stamps[0])
+        self.kf_imu = {float(stamps[0]): self.imu_state}
+        keyframe_stamps = set(self.kf_stamp)
+        for t, pose in zip(stamps[1:], poses[1:], strict=True):
+            self._imu_node(float(t), pose)
+            if float(t) in keyframe_stamps:
+                self.kf_imu[float(t)] = self.imu_state
         self._loop_closed = True  # rebuild the local map from the new poses
 
     # -------------------------------------------------------------------------------- loops
@@ -687,9 +800,13 @@ class LioSlam:
             loop_accepted=int(accepted),
         )
         if accepted:
+            before = self.kf_poses[k]
             self.graph.add_loop(match, k, relative, fitness)
             self.kf_poses = list(self.graph.poses())
-            self.kf_state = self.graph.state(k)
+            if self.separate:  # re-anchor the IMU graph on the moved poses
+                self._imu_correction = self.kf_poses[k] @ se3.inverse(before)
+            else:
+                self.kf_state = self.graph.state(k)
             self._loop_closed = True
 
     def _verify(
@@ -739,8 +856,12 @@ class LioSlam:
                 "qz": q[2],
                 "qw": q[3],
             }
-            if self.imu_ready:
+            st = None
+            if self.separate:
+                st = self.kf_imu.get(float(self.kf_stamp[k]))
+            elif self.imu_ready:
                 st = self.graph.state(k)
+            if st is not None:
                 row.update(
                     {
                         "vx": st.velocity[0],
