@@ -328,7 +328,9 @@ def cmd_lio(args: argparse.Namespace) -> int:
     """The LiDAR-inertial SLAM over a sequence folder, its outputs written as one set."""
     from adaptive_slam.apps.lio_run import run_lio_command
 
-    run = run_lio_command(args.data, args.out, args.reference, not args.no_imu, args.frames)
+    run = run_lio_command(
+        args.data, args.out, args.reference, not args.no_imu, args.frames, args.imu_graph
+    )
     keys = (
         "sweeps",
         "keyframes",
@@ -873,10 +875,12 @@ def build_parser() -> argparse.ArgumentParser:
         "LiDAR-inertial SLAM (GTSAM iSAM2 keyframe graph) on a drive folder",
         "The LIO-SAM-like LiDAR-inertial SLAM on a sequence folder (a simulate-drive output, a "
         "KITTI-style folder with imu.csv, or a KITTI raw drive): IMU-de-skewed LOAM-style "
-        "features registered to a local map, keyframes in a GTSAM iSAM2 graph with IMU, "
-        "odometry and loop-closure factors. Writes trajectory.tum, trajectory.kitti, "
-        "groundtruth.tum (with a reference or the folder's own ground truth), map.ply, "
-        "keyframes.csv, decisions.csv and metrics.json to --out as one set.",
+        "features registered to a local map, keyframes in a GTSAM iSAM2 graph with odometry "
+        "and loop-closure factors, the IMU factors in a second iSAM2 graph over every sweep "
+        "anchored on the LiDAR poses (LIO-SAM's design; --imu-graph joint: one graph). Writes "
+        "trajectory.tum, trajectory.kitti, groundtruth.tum (with a reference or the folder's "
+        "own ground truth), map.ply, keyframes.csv, decisions.csv and metrics.json to --out "
+        "as one set.",
         "adaptive-slam lio --data outputs/drives/04 --out outputs/lio04",
         "adaptive-slam lio --data outputs/drives/04 --no-imu --frames 100 --out outputs/lo04",
     )
@@ -891,6 +895,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="LiDAR-only odometry with the same front-end (constant-velocity prediction, no IMU "
         "factors, no loops)",
+    )
+    lio.add_argument(
+        "--imu-graph",
+        choices=("separate", "joint"),
+        default="separate",
+        help="separate (default): LIO-SAM's IMU graph apart from the keyframe graph; joint: the "
+        "IMU factors between the keyframes of one graph (the first design, BENCHMARKS §12)",
     )
     lio.add_argument("--frames", type=int, metavar="N", help="process the first N sweeps only")
     lio.add_argument("--out", required=True, help="output directory")

@@ -12,16 +12,17 @@ Usage::
     python benchmarks/lio_bias.py --data outputs/drives/04 [--frames N] \\
         [--bias-bound ACC GYRO] [--bias-bound-every K] [--walk X] [--inflation X] \\
         [--tilt-prior RAD] [--imu-graph separate|joint] [--correction RAD M] \\
-        [--imu-window N] [--label TEXT] [--save FILE.npz]
+        [--imu-window N] [--set KEY=VALUE ...] [--label TEXT] [--save FILE.npz]
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import sys
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 
@@ -59,6 +60,13 @@ def main(argv: list[str] | None = None) -> int:
         help="LioConfig.correction_sigmas (the separate IMU graph's pose priors)",
     )
     ap.add_argument("--imu-window", type=int, help="LioConfig.imu_window")
+    ap.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="other LioConfig fields, e.g. local_map_keyframes=40 (VALUE a Python literal)",
+    )
     ap.add_argument("--label", default="")
     ap.add_argument("--save", help="write the stamps, poses and reference poses to this .npz")
     args = ap.parse_args(argv)
@@ -80,6 +88,11 @@ def main(argv: list[str] | None = None) -> int:
         cfg = replace(cfg, correction_sigmas=tuple(args.correction))
     if args.imu_window is not None:
         cfg = replace(cfg, imu_window=args.imu_window)
+    for item in args.set:
+        key, _, value = item.partition("=")
+        if key not in {f.name for f in fields(LioConfig)}:
+            ap.error(f"--set {item}: LioConfig has no field {key!r}")
+        cfg = replace(cfg, **{key: ast.literal_eval(value)})
     if args.tilt_prior is not None:
         cfg = replace(cfg, prior_pose_sigmas=(args.tilt_prior, *cfg.prior_pose_sigmas[1:]))
     start = time.perf_counter()
@@ -105,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         "walk": cfg.imu_noise.bias_walk_inflation,
         "tilt_prior": cfg.prior_pose_sigmas[0],
         "inflation": cfg.imu_noise.inflation,
+        "set": args.set,
         "imu_graph": cfg.imu_graph,
         "correction": list(cfg.correction_sigmas),
         "init": slam.init_method,

@@ -116,6 +116,7 @@ def evaluate(
     metrics: dict[str, Any] = {
         "sweeps": n,
         "use_imu": slam.cfg.use_imu,
+        "imu_graph": slam.cfg.imu_graph if slam.cfg.use_imu else None,
         "keyframes": len(slam.kf_poses),
         "imu_init_method": slam.init_method,
         "imu_init_gravity_mps2": slam.init_gravity_mps2 if slam.imu_ready else None,
@@ -150,6 +151,7 @@ def run_lio(
     use_imu: bool = True,
     frames: int | None = None,
     config: LioConfig | None = None,
+    imu_graph: str = "separate",
 ) -> LioRun:
     """Check the inputs, run the pipeline over the first ``frames`` sweeps (all when
     ``None``) and evaluate (see the module docstring)."""
@@ -169,7 +171,7 @@ def run_lio(
         ref = load_reference(Path(reference), stamps)
     elif seq.groundtruth is not None:
         ref = np.asarray(seq.groundtruth[:n], float)
-    cfg = config or LioConfig(use_imu=use_imu)
+    cfg = config or LioConfig(use_imu=use_imu, imu_graph=imu_graph)
     slam = LioSlam(seq.imu if cfg.use_imu else None, cfg)
     wall, reading = 0.0, 0.0
     for i in range(n):
@@ -213,12 +215,19 @@ def write_outputs(run: LioRun, staging: Path) -> None:
 
 
 def run_lio_command(
-    data: str, out: str, reference: str | None, use_imu: bool, frames: int | None
+    data: str,
+    out: str,
+    reference: str | None,
+    use_imu: bool,
+    frames: int | None,
+    imu_graph: str = "separate",
 ) -> LioRun:
     """The command: the output location proven first, then :func:`run_lio`, then the set
     written and committed."""
     with OutputSet(out) as outputs:
-        run = run_lio(data, reference=reference, use_imu=use_imu, frames=frames)
+        run = run_lio(
+            data, reference=reference, use_imu=use_imu, frames=frames, imu_graph=imu_graph
+        )
         with outputs.writing() as staging:
             write_outputs(run, staging)
         outputs.commit()
