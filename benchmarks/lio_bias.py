@@ -28,6 +28,7 @@ import numpy as np
 
 from adaptive_slam.apps.lio_run import run_lio
 from adaptive_slam.datasets.lio_sequence import read_lio_sequence
+from adaptive_slam.errors import ConfigError
 from adaptive_slam.lio.imu import ImuNoiseModel
 from adaptive_slam.lio.slam import LioConfig
 
@@ -40,6 +41,20 @@ def tilt_errors_deg(est: np.ndarray, ref: np.ndarray) -> np.ndarray:
         np.linalg.norm(up_e, axis=1) * np.linalg.norm(up_t, axis=1)
     )
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def with_overrides(cfg: LioConfig, items: list[str], ap: argparse.ArgumentParser) -> LioConfig:
+    """``cfg`` with ``--set KEY=VALUE`` items applied (VALUE a Python literal); an unknown
+    key or a bad value is the parser's one-line error (exit 2)."""
+    for item in items:
+        key, _, value = item.partition("=")
+        if key not in {f.name for f in fields(LioConfig)}:
+            ap.error(f"--set {item}: LioConfig has no field {key!r}")
+        try:
+            cfg = replace(cfg, **{key: ast.literal_eval(value)})
+        except (ValueError, SyntaxError, ConfigError) as exc:
+            ap.error(f"--set {item}: {exc}")
+    return cfg
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,11 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = replace(cfg, correction_sigmas=tuple(args.correction))
     if args.imu_window is not None:
         cfg = replace(cfg, imu_window=args.imu_window)
-    for item in args.set:
-        key, _, value = item.partition("=")
-        if key not in {f.name for f in fields(LioConfig)}:
-            ap.error(f"--set {item}: LioConfig has no field {key!r}")
-        cfg = replace(cfg, **{key: ast.literal_eval(value)})
+    cfg = with_overrides(cfg, args.set, ap)
     if args.tilt_prior is not None:
         cfg = replace(cfg, prior_pose_sigmas=(args.tilt_prior, *cfg.prior_pose_sigmas[1:]))
     start = time.perf_counter()

@@ -27,6 +27,7 @@ import argparse
 import json
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,9 @@ from adaptive_slam.lio.decisions import (
     LoopCandidate,
 )
 from adaptive_slam.lio.slam import LioConfig, LioSlam
+
+sys.path.insert(0, str(Path(__file__).parent))
+from lio_bias import with_overrides  # noqa: E402  (the --set parser of the LIO benchmarks)
 
 
 def uptime() -> str:
@@ -89,13 +93,17 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=150, help="sweeps to run")
     parser.add_argument("--threads", type=int, default=1, help="small_gicp threads")
     parser.add_argument("--json", help="also write the figures to this JSON file")
+    parser.add_argument(
+        "--set", nargs="*", default=[], metavar="KEY=VALUE", help="other LioConfig fields"
+    )
     args = parser.parse_args()
     seq = read_lio_sequence(args.data)
     n = min(args.frames, len(seq))
     scans = [seq.scan(i) for i in range(n)]
     points = int(np.mean([len(s) for s in scans]))
     load_before = uptime()
-    slam = LioSlam(seq.imu, LioConfig(num_threads=args.threads))
+    cfg = with_overrides(LioConfig(num_threads=args.threads), args.set, parser)
+    slam = LioSlam(seq.imu, cfg)
     wall0, cpu0 = time.perf_counter(), time.process_time()
     for scan in scans:
         slam.step(scan)
@@ -108,6 +116,7 @@ def main() -> None:
         "points_per_sweep": points,
         "cpus": os.cpu_count(),
         "threads": args.threads,
+        "set": args.set,
         "uptime_before": load_before,
         "uptime_after": load_after,
         "scans_per_s_wall": n / wall,

@@ -147,6 +147,21 @@ def test_preintegration_against_the_simulators_truth(
         assert np.all(np.linalg.norm(vels - drive.velocity_at(query), axis=1) < 0.02)
 
 
+def test_local_map_keeps_one_keyframe_every_density_metres() -> None:
+    """LocalMap.select: of the last n keyframes, the newest and then one every ``density_m``
+    walking back along the path (0: all of them)."""
+    from adaptive_slam.lio.frontend import LocalMap
+
+    poses = np.repeat(np.eye(4)[None], 30, axis=0)
+    poses[:, 0, 3] = 0.8 * np.arange(30)  # a keyframe every 0.8 m
+    assert LocalMap(20, 0.4, 1).select(poses) == list(range(10, 30))
+    kept = LocalMap(20, 0.4, 1, density_m=2.0).select(poses)
+    assert kept[-1] == 29 and kept[0] >= 10
+    gaps = np.diff(poses[kept, 0, 3])
+    assert np.all(gaps >= 2.0 - 1e-9) and np.all(gaps < 2.0 + 0.8)
+    assert LocalMap(20, 0.4, 1, density_m=2.0).select(poses[:1]) == [0]
+
+
 def test_deskew_undoes_the_sweeps_motion() -> None:
     """A sweep cast while driving at 8 m/s and turning: de-skewed with the true motion it lands
     on the static sweep from the start pose (within the range noise)."""
@@ -454,6 +469,7 @@ def test_bad_inputs_exit_2_with_one_line(
         ({"imu_graph": "both"}, "imu_graph"),
         ({"imu_window": 1}, "imu_window"),
         ({"correction_sigmas": (0.05, -1.0)}, "correction_sigmas"),
+        ({"local_map_density_m": -1.0}, "local_map_density_m"),
     ],
 )
 def test_lio_config_refuses_a_bad_bias_bound(kwargs: dict[str, object], key: str) -> None:

@@ -102,21 +102,35 @@ def registration_cloud(
 
 class LocalMap:
     """The registration target: the registration clouds of the last ``n_keyframes`` keyframes
-    in the world frame (their current pose estimates), voxelised at ``voxel_m``, rebuilt when a
-    keyframe is added or the estimates move (a loop)."""
+    (thinned to one every ``density_m`` along the path, see :meth:`select`) in the world frame
+    (their current pose estimates), voxelised at ``voxel_m``, rebuilt when a keyframe is added
+    or the estimates move (a loop)."""
 
-    def __init__(self, n_keyframes: int, voxel_m: float, num_threads: int) -> None:
+    def __init__(
+        self, n_keyframes: int, voxel_m: float, num_threads: int, density_m: float = 0.0
+    ) -> None:
         self.n_keyframes = int(n_keyframes)
         self.voxel_m = float(voxel_m)
         self.num_threads = int(num_threads)
+        self.density_m = float(density_m)
         self.submap: Submap | None = None
+        self.used: list[int] = []  # the keyframes of the last rebuild
+
+    def select(self, poses: FloatArray) -> list[int]:
+        """The keyframes the map is made of: of the last ``n_keyframes``, walking back from the
+        newest (always kept), each at least ``density_m`` from the last one kept (LIO-SAM's
+        surroundingKeyframeDensity: the map spans more road for the same number of clouds)."""
+        start = max(len(poses) - self.n_keyframes, 0)
+        keep = [len(poses) - 1]
+        for k in range(len(poses) - 2, start - 1, -1):
+            if np.linalg.norm(poses[k][:3, 3] - poses[keep[-1]][:3, 3]) >= self.density_m:
+                keep.append(k)
+        return keep[::-1]
 
     def rebuild(self, clouds: list[FloatArray], poses: FloatArray) -> Submap:
         """Rebuild from the keyframe clouds (sensor frame) and their poses (K, 4, 4)."""
-        start = max(len(clouds) - self.n_keyframes, 0)
-        world = [
-            c @ p[:3, :3].T + p[:3, 3] for c, p in zip(clouds[start:], poses[start:], strict=True)
-        ]
+        self.used = self.select(poses)
+        world = [clouds[k] @ poses[k][:3, :3].T + poses[k][:3, 3] for k in self.used]
         points = voxel_downsample(np.concatenate(world), self.voxel_m)
         self.submap = Submap(points, num_neighbors=10, num_threads=self.num_threads)
         return self.submap

@@ -92,7 +92,8 @@ class LioConfig:
     columns (``frontend.registration_cloud``); ``features`` (LOAM-style
     edge + planar points; ``None``: all points) voxelised at ``voxel_m`` are registered by
     ``engine`` (a ``make_engine`` name) with ``max_correspondence_m`` and ``max_iterations``
-    against the last ``local_map_keyframes`` keyframes voxelised at ``map_voxel_m`` (rebuilt
+    against the last ``local_map_keyframes`` keyframes, one every ``local_map_density_m`` along
+    the path (``frontend.LocalMap.select``), voxelised at ``map_voxel_m`` (rebuilt
     every ``map_every_keyframes`` keyframes and after a loop);
     ``inlier_distance_m`` defines the registration quality. ``bootstrap_correspondence_m``: the
     correspondence distance of the second sweep, registered before any velocity is known.
@@ -155,6 +156,7 @@ class LioConfig:
     bootstrap_correspondence_m: float = 3.0
     max_iterations: int = 30
     local_map_keyframes: int = 20
+    local_map_density_m: float = 0.0
     imu_init_s: float = 1.0
     map_every_keyframes: int = 1
     inlier_distance_m: float = 0.5
@@ -214,6 +216,8 @@ class LioConfig:
             )
         if self.max_columns is not None and int(self.max_columns) < 1:
             raise ConfigError(f"lio.max_columns={self.max_columns!r}: must be >= 1 or None")
+        if not (np.isfinite(self.local_map_density_m) and self.local_map_density_m >= 0):
+            raise ConfigError(f"lio.local_map_density_m={self.local_map_density_m!r}: must be >= 0")
         if not 0 <= self.min_range_m < self.max_range_m:
             raise ConfigError(
                 f"lio.min_range_m={self.min_range_m!r}, max_range_m={self.max_range_m!r}: need "
@@ -288,7 +292,10 @@ class LioSlam:
         self._imu_correction: FloatArray | None = None
         self.kf_imu: dict[float, KeyframeState] = {}
         self.local_map = LocalMap(
-            config.local_map_keyframes, config.map_voxel_m, config.num_threads
+            config.local_map_keyframes,
+            config.map_voxel_m,
+            config.num_threads,
+            config.local_map_density_m,
         )
         self.scan_db = sc.ScanContextDatabase(config.scan_context)
         self.sweeps: list[SweepRecord] = []
