@@ -162,6 +162,32 @@ def test_local_map_keeps_one_keyframe_every_density_metres() -> None:
     assert LocalMap(20, 0.4, 1, density_m=2.0).select(poses[:1]) == [0]
 
 
+def test_accelerometer_levelling_takes_out_the_cars_acceleration() -> None:
+    """The initialisation's fallback (``accelerometer_gravity``) on 1 s windows of a drive with
+    turns and speed changes, from poses at 10 Hz: gravity within 0.6° of the truth at the
+    median and 3° at worst (a curve's entry: the cubic's velocity change), where the
+    uncompensated mean specific force (the first version's fallback) is off by > 3° at the
+    median; the first velocity within 0.3 m/s."""
+    from adaptive_slam.lio.slam import accelerometer_gravity
+
+    drive = _block_drive()
+    imu = simulate_imu(drive, rate_hz=100.0, noise=ImuNoise(), rng=np.random.default_rng(3))
+    down = np.array([0.0, 0.0, -1.0])
+    ours, plain = [], []
+    for t0 in np.arange(1.0, 30.0, 0.25):
+        stamps = t0 + np.arange(11) * 0.1
+        poses = list(drive.pose_at(stamps))
+        g, v0 = accelerometer_gravity(stamps, poses, imu.times, imu.acc)
+        ours.append(np.degrees(np.arccos(g @ down / np.linalg.norm(g))))
+        assert np.linalg.norm(v0 - drive.velocity_at(np.array([t0]))[0]) < 0.3
+        sel = (imu.times >= stamps[0]) & (imu.times <= stamps[-1])
+        rot = drive.pose_at(imu.times[sel])[:, :3, :3]
+        mean_f = -np.einsum("kij,kj->ki", rot, imu.acc[sel]).mean(axis=0)
+        plain.append(np.degrees(np.arccos(mean_f @ down / np.linalg.norm(mean_f))))
+    assert np.median(ours) < 0.6 and max(ours) < 3.0
+    assert np.median(plain) > 3.0
+
+
 def test_deskew_undoes_the_sweeps_motion() -> None:
     """A sweep cast while driving at 8 m/s and turning: de-skewed with the true motion it lands
     on the static sweep from the start pose (within the range noise)."""

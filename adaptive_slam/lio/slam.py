@@ -33,7 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.errors import ConfigError, RegistrationError
@@ -659,8 +659,9 @@ class LioSlam:
         without it tilted ``g`` by 3.5°); the accelerometer's levelling alone was 2° off there
         (the car accelerates from the first sweep), which the graph then put into the biases.
         When the odometry was too poor for the fit (``|g|`` more than 5 % from ``gravity``, or
-        ``g`` more than 2° from the accelerometer's mean specific force over the window), the
-        latter levels the poses instead (``init_method``)."""
+        ``g`` more than 2° from :func:`accelerometer_gravity`: the accelerometer's mean specific
+        force less the odometry's mean acceleration over the window), the latter levels the
+        poses instead (``init_method``)."""
         assert self.imu is not None
         stamps = np.array([r.stamp for r in self.sweeps] + [self.kf_stamp[-1]])
         poses = [self.kf_poses[r.keyframe] @ r.relative for r in self.sweeps]
@@ -676,23 +677,15 @@ class LioSlam:
         sol = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
         v0, g = sol[3:6], sol[6:]
         self.init_gravity_mps2 = float(np.linalg.norm(g))
-        # the accelerometer's mean specific force over the window, in the odometry frame: −g
-        # plus the mean acceleration (the fallback when the LiDAR odometry was too poor)
-        sel = (self.imu.times >= t0) & (self.imu.times <= stamps[-1])
-        rot = np.array(
-            [
-                poses[int(np.searchsorted(stamps, t, side="right")) - 1][:3, :3]
-                for t in self.imu.times[sel]
-            ]
-        )
-        level = -np.einsum("kij,kj->i", rot, self.imu.acc[sel]) / max(int(sel.sum()), 1)
+        # the fallback when the LiDAR odometry was too poor for the fit: the accelerometer's
+        # mean specific force, less the mean acceleration the odometry shows
+        level, v_start = accelerometer_gravity(stamps, poses, self.imu.times, self.imu.acc)
         cos = float(g @ level) / (np.linalg.norm(g) * np.linalg.norm(level) + 1e-12)
         tilt_deg = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
         plausible = abs(self.init_gravity_mps2 - self.cfg.gravity) < 0.05 * self.cfg.gravity
         self.init_method = "fit" if plausible and tilt_deg <= 2.0 else "accelerometer"
         if self.init_method == "accelerometer":
-            g = level
-            v0 = (poses[-1][:3, 3] - poses[0][:3, 3]) / max(stamps[-1] - t0, 1e-3)
+            g, v0 = level, v_start
         turn = Rotation.align_vectors([[0.0, 0.0, -1.0]], [g / np.linalg.norm(g)])[0]
         c = se3.make_pose(turn.as_matrix(), np.zeros(3))
         self.kf_poses = [c @ p for p in self.kf_poses]
@@ -890,6 +883,43 @@ class LioSlam:
         poses = self.keyframe_poses()
         world = [c @ p[:3, :3].T + p[:3, 3] for c, p in zip(self.kf_clouds, poses, strict=True)]
         return voxel_downsample(np.concatenate(world), voxel_m) if world else np.zeros((0, 3))
+
+
+def accelerometer_gravity(
+    stamps: FloatArray,
+    poses: list[FloatArray],
+    imu_times: FloatArray,
+    imu_acc: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Gravity (3,) in the odometry frame from the accelerometer over a window of odometry
+    ``poses`` (world from IMU/LiDAR) at ``stamps``, and the velocity at the first stamp.
+
+    The accelerometer measures ``f = Rᵀ (a − g)``, so ``g = mean(a) − mean(R f)``; the mean
+    acceleration (the change of velocity over the window) and the first velocity come from a
+    cubic fitted to the odometry's positions over the window. On 1 s windows of a simulated
+    drive with turns and speed changes (``tests/test_lio.py``) the result is 0.35° off at the
+    median and 2.6° at worst (a curve's entry), against 7.2° / 17.7° for the mean specific
+    force alone, the first version's fallback (01's start: 14°)."""
+    sel = (imu_times >= stamps[0]) & (imu_times <= stamps[-1])
+    # the attitude at each IMU sample, interpolated between the odometry's (holding the last
+    # one instead misses up to 1° in a turn)
+    rot = Slerp(stamps, Rotation.from_matrix(np.array([p[:3, :3] for p in poses])))(
+        imu_times[sel]
+    ).as_matrix()
+    specific = np.einsum("kij,kj->i", rot, imu_acc[sel]) / max(int(sel.sum()), 1)
+    pos = np.array([p[:3, 3] for p in poses])
+    dt = np.asarray(stamps, float) - float(stamps[0])
+    if len(dt) < 3 or dt[-1] < 1e-3:
+        return -specific, np.zeros(3)
+    span = float(dt[-1])
+    if len(dt) < 4:
+        design = np.column_stack([np.ones_like(dt), dt, 0.5 * dt**2])
+        coef = np.linalg.lstsq(design, pos, rcond=None)[0]
+        return coef[2] - specific, coef[1]
+    design = np.column_stack([np.ones_like(dt), dt, dt**2, dt**3])
+    coef = np.linalg.lstsq(design, pos, rcond=None)[0]
+    mean_accel = 2.0 * coef[2] + 3.0 * coef[3] * span  # (v(T) − v(0)) / T of the cubic
+    return mean_accel - specific, coef[1]
 
 
 def _rz(yaw: float) -> FloatArray:
