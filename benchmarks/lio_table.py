@@ -29,7 +29,11 @@ The peers' poses are in the frame of their first sweep; SE(3) alignment removes 
 Usage::
 
     python benchmarks/lio_table.py --drives outputs/drives/04 outputs/drives/00 \\
-        [--frames N] [--methods kiss-icp genz-icp ours-lio ours-lidar] [--json FILE]
+        [--frames N] [--methods kiss-icp genz-icp ours-lio ours-lidar ours-lio-joint] \\
+        [--json FILE]
+
+(``ours-lio-joint``: the LIO with its IMU factors in the keyframe graph, the first design; not
+run unless named.)
 """
 
 from __future__ import annotations
@@ -52,12 +56,13 @@ from adaptive_slam.errors import AdaptiveSlamError
 from adaptive_slam.geometry.trajectory3d import read_tum3d
 from adaptive_slam.metrics.se3_errors import se3_errors
 
-METHODS = ("kiss-icp", "genz-icp", "ours-lio", "ours-lidar")
+METHODS = ("kiss-icp", "genz-icp", "ours-lio", "ours-lidar", "ours-lio-joint")
 LABELS = {
     "kiss-icp": "kiss-icp",
     "genz-icp": "genz-icp",
     "ours-lio": "ours: heuristic LIO",
     "ours-lidar": "ours: LiDAR-only",
+    "ours-lio-joint": "ours: heuristic LIO, one graph (--imu-graph joint)",
 }
 LIDAR_ONLY_FLAGS = ("--lidar-only", "--no-imu")
 
@@ -129,12 +134,18 @@ def _lio_help() -> str | None:
     return done.stdout if done.returncode == 0 else None
 
 
-def run_ours(seq: LioSequence, n: int, lidar_only: bool, help_text: str | None) -> dict[str, Any]:
+def run_ours(
+    seq: LioSequence,
+    n: int,
+    lidar_only: bool,
+    help_text: str | None,
+    extra: list[str] | None = None,
+) -> dict[str, Any]:
     """The back-end's ``adaptive-slam lio`` on the drive; its trajectory.tum evaluated here as
     the peers are, its metrics.json's keyframes / loops reported."""
     if help_text is None:
         return {"unavailable": "adaptive-slam lio does not exist yet"}
-    flags: list[str] = []
+    flags: list[str] = list(extra or [])
     if lidar_only:
         flag = next((f for f in LIDAR_ONLY_FLAGS if f in help_text), None)
         if flag is None:
@@ -189,7 +200,7 @@ def main() -> int:
     )
     parser.add_argument("--drives", nargs="+", required=True, metavar="DIR")
     parser.add_argument("--frames", type=int, help="only the first N sweeps of each drive")
-    parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
+    parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS[:4]))
     parser.add_argument("--json", help="also write every figure to this JSON file")
     args = parser.parse_args()
     try:
@@ -204,7 +215,8 @@ def main() -> int:
     if args.frames is not None and args.frames < 3:
         print(f"lio_table: error: --frames: {args.frames} must be >= 3", file=sys.stderr)
         return 2
-    help_text = _lio_help() if {"ours-lio", "ours-lidar"} & set(args.methods) else None
+    ours = {"ours-lio", "ours-lidar", "ours-lio-joint"}
+    help_text = _lio_help() if ours & set(args.methods) else None
     rows: list[dict[str, Any]] = []
     header = (
         "| drive | method | sweeps | path [m] | ATE_T [m] | ATE_T [%] | ATE_R [deg] "
@@ -220,7 +232,8 @@ def main() -> int:
             elif method == "genz-icp":
                 result = run_genz(seq, n)
             else:
-                result = run_ours(seq, n, method == "ours-lidar", help_text)
+                extra = ["--imu-graph", "joint"] if method == "ours-lio-joint" else []
+                result = run_ours(seq, n, method == "ours-lidar", help_text, extra)
             row: dict[str, Any] = {"drive": str(seq.path), "method": LABELS[method], "sweeps": n}
             if "unavailable" in result:
                 row["note"] = result["unavailable"]

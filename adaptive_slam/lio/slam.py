@@ -1,26 +1,32 @@
 """The LiDAR-inertial SLAM: an IMU-seeded scan-to-local-map front-end feeding a keyframe factor
-graph (GTSAM iSAM2) with IMU, LiDAR-odometry and loop-closure factors — a LIO-SAM-like baseline.
+graph (GTSAM iSAM2) with LiDAR-odometry and loop-closure factors and, as LIO-SAM, a second iSAM2
+graph of IMU factors anchored on the LiDAR poses — a LIO-SAM-like baseline.
 
 One sweep (``LioSlam.step``):
 
-1. predict: propagate the last sweep's pose with the IMU (velocity and bias from the last
-   keyframe's optimised state, integrated forward; ``use_imu=False``: constant velocity from the
-   last two sweeps), at the sweep start and at knots over the sweep;
+1. predict: propagate the last sweep's pose with the IMU (velocity and bias from the IMU
+   graph's last node — ``imu_graph="joint"``: the last keyframe's — integrated forward;
+   ``use_imu=False``: constant velocity from the last two sweeps), at the sweep start and at
+   knots over the sweep;
 2. de-skew the sweep with that motion and take its LOAM-style features, voxelised;
 3. register them to the local map (the last keyframes' features) from the prediction, with the
    project's engine (``lidar.registration.make_engine``);
-4. keyframe decision (a hook: :mod:`adaptive_slam.lio.decisions`); for a keyframe: the graph gets
-   the LiDAR-odometry factor from the previous keyframe and the ``CombinedImuFactor`` over the
-   preintegrated IMU between them; the optimised pose, velocity and bias feed back into the
-   front-end (the next prediction starts from them) and the local map is rebuilt;
+4. keyframe decision (a hook: :mod:`adaptive_slam.lio.decisions`); for a keyframe: the keyframe
+   graph gets the LiDAR-odometry factor from the previous keyframe and the local map is rebuilt
+   (``imu_graph="joint"``: also the ``CombinedImuFactor`` over the preintegrated IMU between
+   them, and the optimised pose, velocity and bias feed back into the front-end);
 5. loop decision for the keyframe (a hook) on the LIO-SAM radius candidate and the Scan Context
    retrieval; an attempt is verified by registering the keyframe to the candidate's ±25-keyframe
    submap (accepted when converged with fitness ≤ 0.3, PCL's fitness score as LIO-SAM), and an
-   accepted loop becomes a between factor whose variance is the fitness.
+   accepted loop becomes a between factor whose variance is the fitness;
+6. (``imu_graph="separate"``, the default) the IMU graph (LIO-SAM's ``imuPreintegration``) gets
+   a node at the sweep: a prior at its LiDAR pose (LIO-SAM's correction noise) and the
+   ``CombinedImuFactor`` from the last node; it starts a new window from the last node's
+   marginals every ``imu_window`` nodes and after a loop moved the poses.
 
 The first ``imu_init_s`` (1 s) run as the LiDAR-only odometry; then ``_initialise_imu`` solves
 gravity and the first velocity from those poses and the preintegrated IMU, levels the poses and
-builds the graph over the keyframes so far.
+builds the graphs over the sweeps and keyframes so far.
 
 Ground truth never enters this module.
 """
@@ -103,9 +109,20 @@ class LioConfig:
     the first keyframe; ``imu_init_s`` of LiDAR odometry before the IMU initialisation;
     ``gravity`` m/s².
 
-    Tuned on drive 04's first 150 and drive 00's first 250 sweeps only (BENCHMARKS "LIO
-    back-end"): with the acc-bias prior at 0.05 m/s² or the tilt held loosely (0.05 rad) the
-    graph put the first tilt error into the biases and tilted the trajectory (04: ATE
+    ``imu_graph`` (``IMU_GRAPHS``): "separate", the default, LIO-SAM's two graphs — chosen on
+    the tuning drives 04 and 00's first 1500 sweeps (BENCHMARKS §12 "Session 12"): 0.0137 /
+    0.106 m against 0.0104 / 0.128 m for "joint", and no roll / pitch that the IMU can pull
+    (the joint graph's failure on the held-out drives); ``correction_sigmas`` (rad, m) its
+    pose priors (LIO-SAM's correctionNoise), ``imu_window`` its nodes before a reset (LIO-SAM:
+    100). With it, ``local_map_keyframes`` 40 rather than 20 (00: 0.074 against 0.106 m, 60:
+    0.094; 04 unchanged at 0.014); the IMU densities × 2 / bias walk × 1 (the datasheet's, as
+    LIO-SAM) 0.015 / 0.085 m alone, 0.015 / 0.091 m with 40 keyframes, so × 50 stays;
+    ``local_map_density_m`` 2 m (LIO-SAM's keyframe density) 0.021 / 0.106 m, so 0 (off).
+
+    The joint graph's settings (the first version; they also hold for the separate one where
+    not said above) were tuned on drive 04's first 150 and drive 00's first 250 sweeps only
+    (BENCHMARKS "LIO back-end"): with the acc-bias prior at 0.05 m/s² or the tilt held loosely
+    (0.05 rad) the graph put the first tilt error into the biases and tilted the trajectory (04: ATE
     0.15–0.24 m, against 0.016 m for the LiDAR-only odometry); held tightly, with the
     datasheet's bias spreads, 0.039 m with the IMU densities × 5, and on 00 (turns) 0.086 / 0.048
     / 0.017 / 0.0086 m with × 5 / 10 / 20 / 50 (LiDAR-only 0.014 m): at the datasheet's
@@ -155,7 +172,7 @@ class LioConfig:
     max_correspondence_m: float = 1.0
     bootstrap_correspondence_m: float = 3.0
     max_iterations: int = 30
-    local_map_keyframes: int = 20
+    local_map_keyframes: int = 40
     local_map_density_m: float = 0.0
     imu_init_s: float = 1.0
     map_every_keyframes: int = 1
