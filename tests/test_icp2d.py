@@ -527,6 +527,127 @@ def test_likelihood_grid_band_equals_the_transform_over_the_whole_grid(sigma: fl
     np.testing.assert_array_equal(grid.coarse, coarse)
 
 
+@pytest.mark.parametrize("seed", range(8))
+def test_likelihood_grid_kernels_equal_scipy_bit_for_bit(seed: int) -> None:
+    # the compiled field (squared distances by two separable passes, the field read from a table)
+    # and the doubling block maximum give scipy's distance transform and maximum filter over the
+    # whole grid, bit for bit: walls, a lone point, a dense blob, points on one row or column,
+    # several resolutions, field widths and coarse factors (1 and non-powers of two included)
+    from scipy import ndimage
+
+    rng = np.random.default_rng(100 + seed)
+    res = [0.05, 0.03, 0.1, 0.02][seed % 4]
+    sigma = [0.08, 0.03, 0.2, 0.5][(seed // 2) % 4]
+    factor = [8, 1, 3, 5, 2, 7, 4, 10][seed]
+    kind = seed % 4
+    if kind == 0:  # walls
+        ends = rng.uniform(-6.0, 6.0, (12, 2, 2))
+        t = rng.uniform(0.0, 1.0, (12, 80, 1))
+        pts = (ends[:, None, 0] + t * (ends[:, None, 1] - ends[:, None, 0])).reshape(-1, 2)
+    elif kind == 1:  # one point
+        pts = rng.uniform(-1.0, 1.0, (1, 2))
+    elif kind == 2:  # a dense blob and a few far points
+        pts = np.vstack([rng.normal(0.0, 0.1, (400, 2)), rng.uniform(-5.0, 5.0, (5, 2))])
+    else:  # one row and one column of cells
+        pts = np.vstack(
+            [np.c_[np.linspace(-3, 3, 50), np.zeros(50)], np.c_[np.zeros(9), np.r_[:9]]]
+        )
+    opts = CorrelativeOptions(sigma_m=sigma, resolution_m=res, coarse_factor=factor)
+    grid = LikelihoodGrid(pts, opts, margin_m=float(rng.uniform(0.2, 2.0)))
+    occ = np.ones(tuple(grid.shape), dtype=bool)
+    cells = np.floor((pts - grid.origin) / res).astype(int)
+    occ[cells[:, 0], cells[:, 1]] = False
+    dist = ndimage.distance_transform_edt(occ) * res
+    fine = np.exp(-0.5 * (dist / sigma) ** 2).astype(np.float32)
+    coarse = ndimage.maximum_filter(fine, size=factor, origin=-(factor // 2), mode="constant")
+    assert fine.tobytes() == grid.fine.tobytes()
+    assert coarse.tobytes() == grid.coarse.tobytes()
+
+
+def test_block_max_equals_maximum_filter() -> None:
+    from scipy import ndimage
+
+    from adaptive_slam.icp2d.correlative import _block_max
+
+    rng = np.random.default_rng(6)
+    for size in range(1, 13):
+        for shape in [(1, 1), (3, 17), (17, 3), (25, 30)]:
+            values = (rng.random(shape) * (rng.random(shape) < 0.3)).astype(np.float32)
+            expected = ndimage.maximum_filter(
+                values, size=size, origin=-(size // 2), mode="constant"
+            )
+            assert _block_max(_block_max(values, size, 0), size, 1).tobytes() == expected.tobytes()
+
+
+def test_gather_kernel_equals_take() -> None:
+    from adaptive_slam.icp2d._grid_kernels import gather
+
+    rng = np.random.default_rng(7)
+    values = rng.random(5000).astype(np.float32)
+    base = rng.integers(100, 4000, (6, 40))
+    offsets = rng.integers(-100, 900, (6, 9))
+    expected = np.take(values, base[:, None, :] + offsets[:, :, None])
+    assert gather(values, base, offsets).tobytes() == expected.tobytes()
+    rows = np.broadcast_to(offsets[0], (6, 9))  # the coarse search's one offset row for all
+    assert (
+        gather(values, base, rows).tobytes()
+        == np.take(values, base[:, None, :] + rows[:, :, None]).tobytes()
+    )
+
+
+def test_icp_kernels_equal_the_numpy_expressions_bit_for_bit() -> None:
+    # the compiled moved points and Huber rows of the point-to-plane step are numpy's values
+    from adaptive_slam.icp2d import _icp_kernels
+    from adaptive_slam.icp2d.matchers import _robust_weights, _transform
+
+    rng = np.random.default_rng(9)
+    for scale in (1e-6, 1.0, 30.0):
+        src = rng.normal(0.0, scale, (257, 2))
+        x = np.array([rng.normal(), rng.normal(), rng.uniform(-np.pi, np.pi)])
+        moved = _icp_kernels.transform(
+            float(np.cos(x[2])),
+            float(np.sin(x[2])),
+            float(x[0]),
+            float(x[1]),
+            src[:, 0].copy(),
+            src[:, 1].copy(),
+        )
+        assert moved.tobytes() == _transform(x, src[:, 0].copy(), src[:, 1].copy()).tobytes()
+        p = moved + rng.normal(0.0, 0.05 * scale, moved.shape)
+        angle = rng.uniform(-np.pi, np.pi, len(p))
+        n = np.c_[np.cos(angle), np.sin(angle)]
+        d = moved - p
+        res = np.abs(np.einsum("ij,ij->i", d, n))
+        res[:3] = [0.0, 1e-12, 1e-13]  # at and below the weights' floor
+        jac, jw, r = _icp_kernels.p2pl_huber_rows(moved, d, n, res, 0.1, float(x[0]), float(x[1]))
+        w = _robust_weights(res, "huber", 0.1)
+        assert w is not None
+        a, b = x[1] - moved[:, 1], moved[:, 0] - x[0]
+        expected = np.column_stack([n[:, 0], n[:, 1], n[:, 0] * a + n[:, 1] * b])
+        assert jac.tobytes() == expected.tobytes()
+        assert jw.tobytes() == (expected * w[:, None]).tobytes()
+        assert r.tobytes() == (n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1]).tobytes()
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_register_final_nearest_is_the_query_at_the_transform(variant: str) -> None:
+    # the last iteration's nearest-neighbour query, returned with the result when it was made
+    # at the returned transform, is bit for bit the query a caller would make there
+    rng = np.random.default_rng(8)
+    xs = np.linspace(-3.0, 3.0, 120)
+    target = np.vstack([np.c_[xs, np.full_like(xs, 2.0)], np.c_[np.full_like(xs, 3.0), xs]])
+    source = se2.transform_points(se2.inverse(se2.pose(0.1, -0.05, 0.03)), target)
+    source = source + rng.normal(0.0, 0.005, source.shape)
+    tgt = TargetCloud(target)
+    result = register(source, tgt, np.zeros(3), variant=variant, max_correspondence_distance_m=0.5)
+    assert result.success and result.final_nearest is not None
+    dist, idx = tgt.nearest(se2.transform_points(result.transform, source))
+    assert result.final_nearest[0].tobytes() == dist.tobytes()
+    assert np.array_equal(result.final_nearest[1], idx)
+    with_nan = np.vstack([source, [[np.nan, 0.0]]])  # a dropped point: no query per input point
+    assert register(with_nan, tgt, np.zeros(3), variant=variant).final_nearest is None
+
+
 def test_correlative_search_equals_brute_force_over_the_window() -> None:
     # the branch-and-bound (a sorted head of the coarse bounds, then the rest above the best)
     # finds the best fine score of every window pose, here in a repetitive scene (a comb of

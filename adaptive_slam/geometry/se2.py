@@ -7,6 +7,8 @@ is ``a⁻¹ ⊕ b`` (the pose of b in a's frame), as in GTSAM's ``Pose2.between`
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -18,8 +20,26 @@ def wrap_angle(theta: ArrayLike) -> FloatArray:
     return np.asarray((np.asarray(theta, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi)
 
 
+def _wrap(theta: float) -> float:
+    """``wrap_angle`` of one angle on Python floats: the same remainder (numpy's ``%`` and
+    Python's both take C's fmod and move a result of the divisor's opposite sign by one divisor),
+    bit for bit, without the array round trip."""
+    return (theta + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _xyt(p: ArrayLike) -> tuple[float, float, float]:
+    """The three components of a pose as Python floats (the same values as numpy's scalars)."""
+    if type(p) is np.ndarray and p.dtype == np.float64 and p.shape == (3,):
+        x, y, t = p.tolist()  # the fast path: a pose array, the common case
+        return x, y, t
+    x, y, t = np.asarray(p, dtype=float).reshape(3).tolist()
+    return x, y, t
+
+
 def pose(x: float, y: float, theta: float) -> FloatArray:
     """Build a pose ``[x, y, theta]`` with the angle wrapped."""
+    if type(theta) is float or type(theta) is np.float64:
+        return np.array([x, y, _wrap(float(theta))], dtype=float)
     return np.array([x, y, float(wrap_angle(theta))], dtype=float)
 
 
@@ -44,24 +64,37 @@ def from_matrix(m: ArrayLike) -> FloatArray:
     return pose(m[0, 2], m[1, 2], float(np.arctan2(m[1, 0], m[0, 0])))
 
 
+# compose / inverse / between run tens of thousands of times per log on single poses: they work
+# on Python floats (IEEE double arithmetic, the same as numpy's float64 scalars) with numpy's own
+# cos and sin, so the results are bit for bit those of the array versions, at a fraction of the
+# per-call cost
+
+
+def _compose(
+    ax: float, ay: float, at: float, bx: float, by: float, bt: float
+) -> tuple[float, float, float]:
+    c, s = float(np.cos(at)), float(np.sin(at))
+    return ax + c * bx - s * by, ay + s * bx + c * by, _wrap(at + bt)
+
+
+def _inverse(ax: float, ay: float, at: float) -> tuple[float, float, float]:
+    c, s = float(np.cos(at)), float(np.sin(at))
+    return -c * ax - s * ay, s * ax - c * ay, _wrap(-at)
+
+
 def compose(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """``a ⊕ b``: pose b given in the frame of a, expressed in a's parent frame."""
-    ax, ay, at = np.asarray(a, dtype=float)
-    bx, by, bt = np.asarray(b, dtype=float)
-    c, s = np.cos(at), np.sin(at)
-    return pose(ax + c * bx - s * by, ay + s * bx + c * by, at + bt)
+    return np.array(_compose(*_xyt(a), *_xyt(b)))
 
 
 def inverse(a: ArrayLike) -> FloatArray:
     """``a⁻¹``."""
-    ax, ay, at = np.asarray(a, dtype=float)
-    c, s = np.cos(at), np.sin(at)
-    return pose(-c * ax - s * ay, s * ax - c * ay, -at)
+    return np.array(_inverse(*_xyt(a)))
 
 
 def between(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """``a⁻¹ ⊕ b``: the pose of b in the frame of a."""
-    return compose(inverse(a), b)
+    return np.array(_compose(*_inverse(*_xyt(a)), *_xyt(b)))
 
 
 def transform_points(p: ArrayLike, points: ArrayLike) -> FloatArray:

@@ -84,6 +84,50 @@ class CorrelativeResult:
     time_ms: float
 
 
+_FIELD_TABLES: dict[tuple[float, float, int], NDArray[np.float32]] = {}
+
+
+def _field_table(res: float, sigma: float, reach: int) -> NDArray[np.float32] | None:
+    """The field exp(−d²/2σ²) in float32 at every squared cell distance k = 0 … reach², where
+    d = √k·res is what ``distance_transform_edt`` returns (the square root of the exact integer
+    sum of squares, times the cell size) — by the same float64 operations as on the distance
+    array, so entry k is bit for bit the value of a cell at squared distance k. ``None`` if its
+    last entry is not 0 (then farther cells would not all be 0 either)."""
+    key = (res, sigma, reach)
+    if key not in _FIELD_TABLES:
+        dist = np.sqrt(np.arange(reach * reach + 1, dtype=np.float64)) * res
+        _FIELD_TABLES[key] = np.exp(-0.5 * (dist / sigma) ** 2).astype(np.float32)
+    table = _FIELD_TABLES[key]
+    return table if table[-1] == 0 else None
+
+
+def _reference_band(occ: NDArray[np.bool_], res: float, sigma: float) -> NDArray[np.float32]:
+    """The field of a band by scipy's distance transform: what :mod:`._grid_kernels` computes
+    (the fallback where no table applies)."""
+    dist = ndimage.distance_transform_edt(occ) * res
+    return np.asarray(np.exp(-0.5 * (dist / sigma) ** 2).astype(np.float32))
+
+
+def _block_max(values: NDArray[np.float32], size: int, axis: int) -> NDArray[np.float32]:
+    """``out[i] = max(values[i : i + size])`` along ``axis`` (the window cut at the end) of a
+    non-negative field: scipy's ``maximum_filter1d(values, size, axis, origin=-(size // 2),
+    mode="constant")``, exactly (a maximum has no rounding), by doubling windows — the maxima
+    over 1, 2, 4, … cells, then two overlapping ones for a size that is no power of two — in
+    log2(size) + 1 vectorised passes instead of a filter over every offset."""
+    a = np.moveaxis(values, axis, 0)
+    width = 1
+    while 2 * width <= size:
+        nxt = a.copy()
+        np.maximum(a[:-width], a[width:], out=nxt[:-width])
+        a, width = nxt, 2 * width
+    if width < size:  # [i, i + size) = [i, i + width) ∪ [i + size − width, i + size)
+        shift = size - width
+        nxt = a.copy()
+        np.maximum(a[:-shift], a[shift:], out=nxt[:-shift])
+        a = nxt
+    return np.asarray(np.moveaxis(a, 0, axis))
+
+
 class LikelihoodGrid:
     """Fine and coarse likelihood fields of a target cloud (N, 2).
 
@@ -124,21 +168,27 @@ class LikelihoodGrid:
         b_hi = np.minimum(cells.max(axis=0) + reach + 1, size)
         occ = np.ones(tuple(b_hi - b_lo), dtype=bool)
         occ[cells[:, 0] - b_lo[0], cells[:, 1] - b_lo[1]] = False
-        dist = ndimage.distance_transform_edt(occ) * res
         self.fine = np.zeros(tuple(size), dtype=np.float32)
-        self.fine[b_lo[0] : b_hi[0], b_lo[1] : b_hi[1]] = np.exp(
-            -0.5 * (dist / options.sigma_m) ** 2
-        ).astype(np.float32)
+        # the field by the compiled kernel and the block maximum by doubling windows: the same
+        # grids, bit for bit, as scipy's distance transform and maximum filter (the fallback and
+        # tests/test_icp2d.py), in about a quarter of the time
+        from adaptive_slam.icp2d import _grid_kernels
+
+        table = _field_table(res, options.sigma_m, reach)
+        if table is not None:
+            cap = int(np.sqrt(len(table) - 1)) + 1
+            _grid_kernels.field_band(occ, table, cap, self.fine, int(b_lo[0]), int(b_lo[1]))
+        else:
+            self.fine[b_lo[0] : b_hi[0], b_lo[1] : b_hi[1]] = _reference_band(
+                occ, res, options.sigma_m
+            )
         # coarse[c] = max of fine over the block c + [0, f)²: a bound for every offset in the block
         # (0 wherever the block holds only zeros, so again computed on the band grown by f).
         f = self.factor
         c_lo, c_hi = np.maximum(b_lo - f, 0), np.minimum(b_hi + f, size)
         self.coarse = np.zeros_like(self.fine)
-        self.coarse[c_lo[0] : c_hi[0], c_lo[1] : c_hi[1]] = ndimage.maximum_filter(
-            self.fine[c_lo[0] : c_hi[0], c_lo[1] : c_hi[1]],
-            size=f,
-            origin=-(f // 2),
-            mode="constant",
+        self.coarse[c_lo[0] : c_hi[0], c_lo[1] : c_hi[1]] = _block_max(
+            _block_max(self.fine[c_lo[0] : c_hi[0], c_lo[1] : c_hi[1]], f, 0), f, 1
         )
         self.shape = np.array(self.fine.shape)
         self.fine_flat = self.fine.ravel()
@@ -236,9 +286,13 @@ def correlative_match(
     ox, oy = np.meshgrid(coarse_offsets, coarse_offsets, indexing="ij")
     offs = np.stack([ox.ravel(), oy.ravel()], axis=-1)  # (T, 2)
     offs_flat = offs[:, 0] * grid.shape[1] + offs[:, 1]
-    idx = base[:, None, :] + offs_flat[None, :, None]  # (R, T, N)
-    # np.take: the same gather as fancy indexing, ~15 % faster on these million-index arrays
-    coarse_scores = (np.take(grid.coarse_flat, idx) @ inside[:, :, None])[..., 0] / n_src  # (R, T)
+    # the lookups coarse[base + offset] (R, T, N) by the compiled gather: the values of
+    # np.take(grid.coarse_flat, base[:, None, :] + offs_flat[None, :, None]) without building
+    # that million-entry index array (half the search's time)
+    from adaptive_slam.icp2d._grid_kernels import gather
+
+    offs_rows = np.broadcast_to(offs_flat, (len(base), len(offs_flat)))
+    coarse_scores = (gather(grid.coarse_flat, base, offs_rows) @ inside[:, :, None])[..., 0] / n_src
     # prior weights; on the coarse level the weight at the block's point nearest the initial guess,
     # so the coarse score stays an upper bound of the weighted fine scores below it
     rot_w = _prior(opts.angular_step_rad * np.arange(-n_rot, n_rot + 1), opts.prior_sigma_theta_rad)
@@ -282,7 +336,7 @@ def correlative_match(
             break
         ri, ti = np.unravel_index(batch, coarse_scores.shape)
         cand = offs_flat[ti][:, None] + block_flat[None, :]  # (B, f²)
-        looked_up = np.take(grid.fine_flat, base[ri][:, None, :] + cand[:, :, None])  # (B, f², N)
+        looked_up = gather(grid.fine_flat, base[ri], cand)  # (B, f², N)
         vals = (looked_up @ inside[ri][:, :, None])[..., 0] / n_src  # (B, f²)
         cand_xy = (offs[ti][:, None, :] + block[None, :, :]) * res
         vals = vals * rot_w[ri][:, None]

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
+from numpy.linalg import _umath_linalg
 from numpy.typing import ArrayLike, NDArray
 
 from adaptive_slam.config_build import NON_NEGATIVE, POSITIVE, UNIT_OPEN_LOW, at_least, domains
@@ -110,6 +111,12 @@ class RegistrationResult:
     variant: str
     message: str = ""
     hessian: FloatArray = field(default_factory=lambda: np.zeros((3, 3)))
+    #: the distances (M,) and indices (M,) of the nearest target point of each source point at
+    #: ``transform`` when the last iteration computed them there (``None`` otherwise): what
+    #: ``target.nearest(transform_points(transform, source))`` returns, without the query
+    final_nearest: tuple[FloatArray, NDArray[np.intp]] | None = field(
+        default=None, repr=False, compare=False
+    )
 
 
 def _robust_weights(residual_norm: FloatArray, kernel: str, scale: float) -> FloatArray | None:
@@ -185,13 +192,25 @@ def _gn_p2pl_system(
 
 
 def _gn_p2pl_moved(
-    moved: FloatArray, x: FloatArray, p: FloatArray, n: FloatArray, w: FloatArray | None
+    moved: FloatArray,
+    x: FloatArray,
+    p: FloatArray,
+    n: FloatArray,
+    w: FloatArray | None,
+    d: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
+    # ``d``: moved − p when the caller has it already
     a = x[1] - moved[:, 1]
     b = moved[:, 0] - x[0]
-    d = moved - p
-    r = n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1]
-    jac = np.column_stack([n[:, 0], n[:, 1], n[:, 0] * a + n[:, 1] * b])
+    if d is None:
+        d = moved - p
+    n0, n1 = n[:, 0], n[:, 1]
+    r = n0 * d[:, 0] + n1 * d[:, 1]
+    # the Jacobian rows [n_x, n_y, n_x a + n_y b], filled in place (np.column_stack's values and
+    # C layout, so the same products below, at less per-iteration cost)
+    jac = np.empty((len(n), 3))
+    jac[:, :2] = n
+    jac[:, 2] = n0 * a + n1 * b
     jw = jac if w is None else jac * w[:, None]
     return jw.T @ jac, jw.T @ r
 
@@ -237,7 +256,11 @@ def register(
     tgt = as_target(target, normal_neighbours=opts.normal_neighbours)
     with single_thread():
         normals = tgt.normals if variant == "gn_p2pl" else None
-        return _iterate(src, tgt, normals, x0, variant, opts, start)
+        result = _iterate(src, tgt, normals, x0, variant, opts, start)
+    if result.final_nearest is not None and len(src) != np.shape(source)[0]:
+        # non-finite source points were dropped: the query is not one per source point
+        result = replace(result, final_nearest=None)
+    return result
 
 
 def _iterate(
@@ -256,9 +279,17 @@ def _iterate(
     x_prev = x.copy()
     max_d = opts.max_correspondence_distance_m
 
-    def finish(pose_: FloatArray, success: bool, msg: str) -> RegistrationResult:
+    def finish(
+        pose_: FloatArray,
+        success: bool,
+        msg: str,
+        nearest: tuple[FloatArray, NDArray[np.intp]] | None = None,
+    ) -> RegistrationResult:
+        transform = pose(*pose_)
+        if nearest is not None and transform.tobytes() != pose_.tobytes():
+            nearest = None  # re-wrapping moved the angle by a rounding: the query is not its
         return RegistrationResult(
-            transform=pose(*pose_),
+            transform=transform,
             iterations=iterations,
             final_error=history[-1] if history else float("nan"),
             error_history=tuple(history),
@@ -270,6 +301,7 @@ def _iterate(
             variant=variant,
             message=msg,
             hessian=hess,
+            final_nearest=nearest,
         )
 
     x_initial = x.copy()
@@ -278,8 +310,13 @@ def _iterate(
     # source columns are split once, and the KD-tree is queried without the wrapper's copies
     src_x, src_y = src[:, 0].copy(), src[:, 1].copy()
     n_src = len(src)
+    from adaptive_slam.icp2d import _icp_kernels  # numba, on the first registration
+
     for _ in range(opts.max_iterations + 1):
-        moved = _transform(x, src_x, src_y)
+        # _transform(x, src_x, src_y) in one compiled pass (the same arithmetic)
+        moved = _icp_kernels.transform(
+            float(np.cos(x[2])), float(np.sin(x[2])), float(x[0]), float(x[1]), src_x, src_y
+        )
         dist, idx = tgt.nearest_unchecked(moved)
         if max_d is None:  # an unbounded nearest-neighbour query matches every point
             mask, n_corr = None, n_src if len(tgt) else 0
@@ -292,7 +329,8 @@ def _iterate(
             if history:  # keep the last transform that had enough support
                 return finish(x_prev, True, message)
             return finish(x_initial, False, message)
-        err = float(np.add.reduce(dist) / n_src if every else dist[mask].mean())
+        # (ndarray.mean is add.reduce over the count, without its Python-level wrapper)
+        err = float(np.add.reduce(dist) / n_src if every else np.add.reduce(dist[mask]) / n_corr)
         if variant == "svd" and history and err > history[-1]:
             converged, message = True, "error increased; kept the last valid transform"
             return finish(x_prev, True, message)
@@ -330,7 +368,8 @@ def _iterate(
             return finish(x_prev, iterations > 0, message)
         x, hess = step
         iterations += 1
-    return finish(x, True, message)
+    # the loop ends by a break: dist and idx are the query at x
+    return finish(x, True, message, (np.asarray(dist, dtype=np.float64), idx.astype(np.intp)))
 
 
 _STALL_ITERATIONS = 3
@@ -364,16 +403,22 @@ def _svd_update(
 
 def _solve(hess: FloatArray, grad: FloatArray, opts: IcpOptions) -> FloatArray | None:
     # a cheap singularity test (np.linalg.cond costs an SVD per iteration): det(H) relative to the
-    # cube of its scale
-    scale = float(np.trace(hess))
-    if not np.isfinite(scale) or scale <= 0:
+    # cube of its scale. The trace in np.trace's order; det and solve by the LAPACK gufuncs that
+    # np.linalg.det / np.linalg.solve call (the same results, without their per-call checks, a
+    # third of an iteration's time on a 180-point scan)
+    scale = float(hess[0, 0]) + float(hess[1, 1]) + float(hess[2, 2])
+    if not math.isfinite(scale) or scale <= 0:
         return None
-    if abs(np.linalg.det(hess)) < 1e-12 * scale**3:
+    det = float(_umath_linalg.det(hess, signature="d->d"))
+    if abs(det) < 1e-12 * scale**3:
         if opts.degeneracy_ratio is None:
             return None
         # degeneracy-aware: the minimum-norm step moves nothing along the null directions
         return np.asarray(-np.linalg.pinv(hess, rcond=1e-9) @ grad)
-    return np.asarray(-np.linalg.solve(hess, grad))
+    if not math.isfinite(det):  # a non-finite H: np.linalg.solve's own handling (it raises)
+        return np.asarray(-np.linalg.solve(hess, grad))
+    # a finite det(H) ≠ 0: the LU of the solve has no zero pivot, nothing for its checks to catch
+    return np.asarray(-_umath_linalg.solve1(hess, grad, signature="dd->d"))
 
 
 def _remap_degenerate(delta: FloatArray, hess: FloatArray, ratio: float) -> FloatArray:
@@ -456,7 +501,17 @@ def _gn_p2pl_update(
     x: FloatArray, moved: FloatArray, p: FloatArray, n: FloatArray, opts: IcpOptions
 ) -> tuple[FloatArray, FloatArray] | None:
     w = None
+    d = moved - p
     if opts.robust_kernel != "none":
-        res = np.abs(np.einsum("ij,ij->i", moved - p, n))
+        res = np.abs(np.einsum("ij,ij->i", d, n))
+        if opts.robust_kernel == "huber":
+            # the weights, the Jacobian and the residuals of _gn_p2pl_moved in one compiled
+            # pass (the same values), then its two products
+            from adaptive_slam.icp2d import _icp_kernels
+
+            jac, jw, r = _icp_kernels.p2pl_huber_rows(
+                moved, d, n, res, float(opts.kernel_scale_m), float(x[0]), float(x[1])
+            )
+            return _gn_update(x, jw.T @ jac, jw.T @ r, opts)
         w = _robust_weights(res, opts.robust_kernel, opts.kernel_scale_m)
-    return _gn_update(x, *_gn_p2pl_moved(moved, x, p, n, w), opts)
+    return _gn_update(x, *_gn_p2pl_moved(moved, x, p, n, w, d), opts)

@@ -109,7 +109,10 @@ class LoopCloser:
         icp = register(points, target, coarse.transform, variant=t.variant, options=t.icp)
         if not icp.success:
             return None
-        dist, _ = target.nearest(se2.transform_points(icp.transform, points))
+        nearest = icp.final_nearest  # the last iteration's query, when it was at the transform
+        if nearest is None:
+            nearest = target.nearest(se2.transform_points(icp.transform, points))
+        dist = nearest[0]
         if float(np.mean(dist <= t.inlier_distance_m)) < lc.min_inlier_ratio:
             return None
         # plausibility gate: the correction a loop implies must fit the drift that the path

@@ -5,10 +5,11 @@ and (``revise_previous``) the previous scan's runner-up pose kept for the next s
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from numpy.linalg import _umath_linalg
 from numpy.typing import NDArray
 
 from adaptive_slam.datasets.scan import LaserScan
@@ -35,6 +36,10 @@ class Match:
     inlier_ratio: float
     fallback: bool
     conflict_ratio: float = 0.0  # share of points in the local map's seen-through space
+    # the nearest ``target`` point of each scan point at the ICP's transform (distances,
+    # indices), for the stats of the chosen match
+    nearest: tuple[FloatArray, NDArray[np.intp]] | None = field(default=None, repr=False)
+    target: TargetCloud | None = field(default=None, repr=False)
 
 
 @dataclass
@@ -51,14 +56,24 @@ class Rival:
     keyframe: int | None = None
 
 
+def _eigh(matrix: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``np.linalg.eigh`` of a finite symmetric matrix by the LAPACK gufunc it calls (the same
+    eigenpairs without its per-call checks; twice per scan); np.linalg.eigh itself, and its
+    error, where that does not converge."""
+    evals, evecs = _umath_linalg.eigh_lo(matrix, signature="d->dd")
+    if not (np.isfinite(evals).all() and np.isfinite(evecs).all()):
+        return np.linalg.eigh(matrix)
+    return evals, evecs
+
+
 def translation_shape(icp: RegistrationResult, min_ratio: float) -> FloatArray | None:
     """The ICP's translational information (rotation marginalised), in the frame of the aligned
     scan and scaled to a largest eigenvalue of 1 (smaller ones floored at ``min_ratio``)."""
     hess = icp.hessian
-    if not icp.success or hess[2, 2] <= 0 or not np.all(np.isfinite(hess)):
+    if not icp.success or hess[2, 2] <= 0 or not np.isfinite(hess).all():
         return None
-    h_tt = hess[:2, :2] - np.outer(hess[:2, 2], hess[2, :2]) / hess[2, 2]
-    evals, evecs = np.linalg.eigh(h_tt)
+    h_tt = hess[:2, :2] - hess[:2, 2][:, None] * hess[2, :2][None, :] / hess[2, 2]  # np.outer's
+    evals, evecs = _eigh(h_tt)
     if evals[1] <= 0:
         return None
     evals = np.maximum(evals / evals[1], min_ratio)
@@ -304,7 +319,7 @@ class Tracker:
         shape = translation_shape(match.icp, 1e-12)
         weak = None
         if shape is not None:
-            evals, evecs = np.linalg.eigh(shape)
+            evals, evecs = _eigh(shape)
             if evals[0] < t.degenerate_ratio:
                 weak = evecs[:, 0]  # in the scan's frame
         straight = abs(rel[2]) < t.turn_threshold_rad
@@ -359,7 +374,10 @@ class Tracker:
             target, x = TargetCloud(points, t.icp.normal_neighbours), np.zeros(3)
         else:
             target, x = self.target_and_frame()[0], match.icp.transform  # x: target frame
-        dist, idx = target.nearest(se2.transform_points(x, points))
+        if match is not None and match.target is target and match.nearest is not None:
+            dist, idx = match.nearest  # refine's query at the same transform and target
+        else:
+            dist, idx = target.nearest(se2.transform_points(x, points))
         max_d = t.icp.max_correspondence_distance_m
         mask = np.isfinite(dist) if max_d is None else dist <= max_d
         if t.variant == "gn_p2pl":
@@ -408,7 +426,10 @@ class Tracker:
         distance afterwards; the pose is returned in the world frame."""
         t = self.config.tracking
         icp = register(points, target, initial, variant=t.variant, options=options or t.icp)
-        dist, _ = target.nearest(se2.transform_points(icp.transform, points))
+        nearest = icp.final_nearest  # the last iteration's query, when it was at the transform
+        if nearest is None:
+            nearest = target.nearest(se2.transform_points(icp.transform, points))
+        dist = nearest[0]
         hit = dist <= t.inlier_distance_m
         pose = se2.compose(frame, icp.transform)
         conflict = 0.0
@@ -419,7 +440,7 @@ class Tracker:
             world = se2.transform_points(pose, points[far])
             seen = seen_through_any(world, self.kmap.local_views, t.free_space_margin_m)
             conflict = float(np.count_nonzero(seen)) / len(points)
-        return Match(pose, icp, float(np.mean(hit)), fallback, conflict)
+        return Match(pose, icp, float(np.mean(hit)), fallback, conflict, nearest, target)
 
     def grid_for(
         self, target: TargetCloud, centre: FloatArray, src: FloatArray, opts: CorrelativeOptions
