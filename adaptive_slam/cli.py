@@ -329,7 +329,13 @@ def cmd_lio(args: argparse.Namespace) -> int:
     from adaptive_slam.apps.lio_run import run_lio_command
 
     run = run_lio_command(
-        args.data, args.out, args.reference, not args.no_imu, args.frames, args.imu_graph
+        args.data,
+        args.out,
+        args.reference,
+        not args.no_imu,
+        args.frames,
+        args.imu_graph,
+        args.features == "loam",
     )
     keys = (
         "sweeps",
@@ -902,6 +908,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="separate",
         help="separate (default): LIO-SAM's IMU graph apart from the keyframe graph; joint: the "
         "IMU factors between the keyframes of one graph (the first design, BENCHMARKS §12)",
+    )
+    lio.add_argument(
+        "--features",
+        choices=("points", "loam"),
+        default="points",
+        help="points (default): every point of the sweep, voxelised; loam: only its LOAM-style "
+        "edge and planar features, as LIO-SAM",
     )
     lio.add_argument("--frames", type=int, metavar="N", help="process the first N sweeps only")
     lio.add_argument("--out", required=True, help="output directory")

@@ -22,7 +22,7 @@ import ast
 import json
 import sys
 import time
-from dataclasses import fields, replace
+from dataclasses import fields, is_dataclass, replace
 
 import numpy as np
 
@@ -48,10 +48,17 @@ def with_overrides(cfg: LioConfig, items: list[str], ap: argparse.ArgumentParser
     key or a bad value is the parser's one-line error (exit 2)."""
     for item in items:
         key, _, value = item.partition("=")
-        if key not in {f.name for f in fields(LioConfig)}:
-            ap.error(f"--set {item}: LioConfig has no field {key!r}")
+        top, _, sub = key.partition(".")  # "features.planar_threshold": a nested dataclass field
+        if top not in {f.name for f in fields(LioConfig)}:
+            ap.error(f"--set {item}: LioConfig has no field {top!r}")
         try:
-            cfg = replace(cfg, **{key: ast.literal_eval(value)})
+            new = ast.literal_eval(value)
+            if sub:
+                inner = getattr(cfg, top)
+                if not is_dataclass(inner) or sub not in {f.name for f in fields(inner)}:
+                    ap.error(f"--set {item}: lio.{top} has no field {sub!r}")
+                new = replace(inner, **{sub: new})  # type: ignore[type-var]
+            cfg = replace(cfg, **{top: new})
         except (ValueError, SyntaxError, ConfigError) as exc:
             ap.error(f"--set {item}: {exc}")
     return cfg

@@ -455,9 +455,10 @@ def test_end_to_end_through_the_cli(
     assert metrics["imu_graph"] == "separate" and lo["imu_graph"] is None
     joint = tmp_path / "joint"
     argv = ["lio", "--data", str(tiny_drive), "--imu-graph", "joint", "--frames", "20"]
-    assert main([*argv, "--out", str(joint)]) == 0
+    assert main([*argv, "--features", "loam", "--out", str(joint)]) == 0
     one = json.loads((joint / "metrics.json").read_text())
     assert one["imu_graph"] == "joint" and one["ATE_T_m"] < 0.01 * one["path_length_m"]
+    assert one["features"] == "loam" and metrics["features"] == "points"
 
 
 @pytest.mark.parametrize(

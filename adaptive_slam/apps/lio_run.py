@@ -32,6 +32,7 @@ from adaptive_slam.atomic import OutputSet
 from adaptive_slam.errors import ConfigError, InputFormatError
 from adaptive_slam.geometry import se3
 from adaptive_slam.geometry.trajectory3d import Trajectory3D, read_kitti_poses, read_tum3d
+from adaptive_slam.lidar.features import FeatureConfig
 from adaptive_slam.lio.slam import LioConfig, LioSlam
 
 FloatArray = NDArray[np.float64]
@@ -117,6 +118,7 @@ def evaluate(
         "sweeps": n,
         "use_imu": slam.cfg.use_imu,
         "imu_graph": slam.cfg.imu_graph if slam.cfg.use_imu else None,
+        "features": "points" if slam.cfg.features is None else "loam",
         "keyframes": len(slam.kf_poses),
         "imu_init_method": slam.init_method,
         "imu_init_gravity_mps2": slam.init_gravity_mps2 if slam.imu_ready else None,
@@ -152,6 +154,7 @@ def run_lio(
     frames: int | None = None,
     config: LioConfig | None = None,
     imu_graph: str = "separate",
+    loam_features: bool = False,
 ) -> LioRun:
     """Check the inputs, run the pipeline over the first ``frames`` sweeps (all when
     ``None``) and evaluate (see the module docstring)."""
@@ -171,7 +174,9 @@ def run_lio(
         ref = load_reference(Path(reference), stamps)
     elif seq.groundtruth is not None:
         ref = np.asarray(seq.groundtruth[:n], float)
-    cfg = config or LioConfig(use_imu=use_imu, imu_graph=imu_graph)
+    cfg = config or LioConfig(
+        use_imu=use_imu, imu_graph=imu_graph, features=FeatureConfig() if loam_features else None
+    )
     slam = LioSlam(seq.imu if cfg.use_imu else None, cfg)
     wall, reading = 0.0, 0.0
     for i in range(n):
@@ -221,12 +226,18 @@ def run_lio_command(
     use_imu: bool,
     frames: int | None,
     imu_graph: str = "separate",
+    loam_features: bool = False,
 ) -> LioRun:
     """The command: the output location proven first, then :func:`run_lio`, then the set
     written and committed."""
     with OutputSet(out) as outputs:
         run = run_lio(
-            data, reference=reference, use_imu=use_imu, frames=frames, imu_graph=imu_graph
+            data,
+            reference=reference,
+            use_imu=use_imu,
+            frames=frames,
+            imu_graph=imu_graph,
+            loam_features=loam_features,
         )
         with outputs.writing() as staging:
             write_outputs(run, staging)

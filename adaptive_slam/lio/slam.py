@@ -8,8 +8,9 @@ One sweep (``LioSlam.step``):
    graph's last node — ``imu_graph="joint"``: the last keyframe's — integrated forward;
    ``use_imu=False``: constant velocity from the last two sweeps), at the sweep start and at
    knots over the sweep;
-2. de-skew the sweep with that motion and take its LOAM-style features, voxelised;
-3. register them to the local map (the last keyframes' features) from the prediction, with the
+2. de-skew the sweep with that motion and voxelise it (``features``: only its LOAM-style
+   features, as LIO-SAM);
+3. register it to the local map (the last keyframes' clouds) from the prediction, with the
    project's engine (``lidar.registration.make_engine``);
 4. keyframe decision (a hook: :mod:`adaptive_slam.lio.decisions`); for a keyframe: the keyframe
    graph gets the LiDAR-odometry factor from the previous keyframe and the local map is rebuilt
@@ -114,10 +115,15 @@ class LioConfig:
     0.106 m against 0.0104 / 0.128 m for "joint", and no roll / pitch that the IMU can pull
     (the joint graph's failure on the held-out drives); ``correction_sigmas`` (rad, m) its
     pose priors (LIO-SAM's correctionNoise), ``imu_window`` its nodes before a reset (LIO-SAM:
-    100). With it, ``local_map_keyframes`` 40 rather than 20 (00: 0.074 against 0.106 m, 60:
+    100). With LOAM features 40 map keyframes rather than 20 gave 00 0.074 against 0.106 m (60:
     0.094; 04 unchanged at 0.014); the IMU densities × 2 / bias walk × 1 (the datasheet's, as
     LIO-SAM) 0.015 / 0.085 m alone, 0.015 / 0.091 m with 40 keyframes, so × 50 stays;
     ``local_map_density_m`` 2 m (LIO-SAM's keyframe density) 0.021 / 0.106 m, so 0 (off).
+    ``features`` ``None`` (every point of the thinned columns, voxelised; FAST-LIO2 registers
+    raw points too) rather than LIO-SAM's LOAM features: 04 0.0056 / 00 0.034 m with 20 map
+    keyframes against 0.0138 / 0.074 m for the features with 40 (all points with 40: 0.0047 /
+    0.035 m, at 1.4× the local map's cost; genz-icp 0.052 / 0.057 m); the features, the planar
+    threshold raised to 5e-3, 0.015 m on 04 (``adaptive-slam lio --features loam``: LIO-SAM's).
 
     The joint graph's settings (the first version; they also hold for the separate one where
     not said above) were tuned on drive 04's first 150 and drive 00's first 250 sweeps only
@@ -165,14 +171,14 @@ class LioConfig:
     num_threads: int = 1
     min_range_m: float = 2.0
     max_range_m: float = 100.0
-    features: FeatureConfig | None = field(default_factory=FeatureConfig)
+    features: FeatureConfig | None = None
     voxel_m: float = 0.5
     max_columns: int | None = 512
     map_voxel_m: float = 0.4
     max_correspondence_m: float = 1.0
     bootstrap_correspondence_m: float = 3.0
     max_iterations: int = 30
-    local_map_keyframes: int = 40
+    local_map_keyframes: int = 20
     local_map_density_m: float = 0.0
     imu_init_s: float = 1.0
     map_every_keyframes: int = 1
