@@ -26,9 +26,9 @@ from adaptive_slam.slam2d.pose_graph import PoseGraphConfig
 Mode = Literal["scan2scan", "scan2map"]
 
 #: ``localization.recent_scans``: the last localized scans ICP aligns to with the saved map
-#: (chosen on FR079's halves only: 3 / 10 / 30 gave 0.164 / 0.152 / 0.118 m mean relations
-#: error, against 1.046 m map-only; BENCHMARKS §3, session 11).
-RECENT_SCANS = 30
+#: (chosen on FR079's halves only: 3 / 10 / 30 / 60 / 100 gave 0.164 / 0.152 / 0.118 / 0.062 /
+#: 0.057 m mean relations error, against 1.046 m map-only; BENCHMARKS §3, sessions 11 and 12).
+RECENT_SCANS = 100
 
 
 @domains(
