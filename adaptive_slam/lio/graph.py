@@ -119,8 +119,8 @@ class KeyframeGraph:
         graph.add(gtsam.PriorFactorPose3(X(0), pose, self.prior_pose))
         values.insert(X(0), pose)
         if self.use_imu:
-            v_noise = velocity_noise or self.prior_velocity
-            b_noise = bias_noise or self.prior_bias
+            v_noise = self.prior_velocity if velocity_noise is None else velocity_noise
+            b_noise = self.prior_bias if bias_noise is None else bias_noise
             graph.add(gtsam.PriorFactorVector(V(0), state.velocity, v_noise))
             graph.add(gtsam.PriorFactorConstantBias(B(0), state.bias(), b_noise))
             values.insert(V(0), np.asarray(state.velocity, float))
