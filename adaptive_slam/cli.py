@@ -336,6 +336,9 @@ def cmd_lio(args: argparse.Namespace) -> int:
         args.frames,
         args.imu_graph,
         args.features == "loam",
+        args.controller,
+        args.heads,
+        args.loop_threshold,
     )
     keys = (
         "sweeps",
@@ -915,6 +918,26 @@ def build_parser() -> argparse.ArgumentParser:
         default="points",
         help="points (default): every point of the sweep, voxelised; loam: only its LOAM-style "
         "edge and planar features, as LIO-SAM",
+    )
+    lio.add_argument(
+        "--controller",
+        metavar="CKPT",
+        help="the multitask controller of a checkpoint directory (adaptive-slam train "
+        "experiment=multitask_lio: <run dir>/checkpoints/last) takes the keyframe, loop and "
+        "IMU-bias decisions by the paper's deployment rules; default: the heuristic back-end",
+    )
+    lio.add_argument(
+        "--heads",
+        choices=("none", "imu", "imu_kf", "full"),
+        default="full",
+        help="with --controller: which heads act (the ablation rows: none, + IMU, + IMU + "
+        "keyframe, full)",
+    )
+    lio.add_argument(
+        "--loop-threshold",
+        type=float,
+        metavar="TAU",
+        help="with --controller: the loop trigger threshold tau (default: the checkpoint's)",
     )
     lio.add_argument("--frames", type=int, metavar="N", help="process the first N sweeps only")
     lio.add_argument("--out", required=True, help="output directory")

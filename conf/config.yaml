@@ -23,6 +23,8 @@ defaults:
   - debug: null
   # debug=smoke's shrink of the controller's own sizes (debug_controller/smoke_<controller>.yaml)
   - optional debug_controller: ${debug}_${controller}
+  # and of the env's data, where the env needs data a fresh clone lacks (debug_env/smoke_<env>.yaml)
+  - optional debug_env: ${debug}_${env}
   # `adaptive-slam train --help`: the user-facing groups and their options (hydra/help/train.yaml)
   - override hydra/help: train
 

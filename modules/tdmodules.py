@@ -224,6 +224,14 @@ class _BranchValues(nn.Module):
         return v_kf, v_lc, joint
 
 
+class _MaskedLogits(nn.Module):
+    # the two heads' logits, each replaced by a constant 0 where its mask column is False
+    def forward(self, kf: Tensor, lc: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+        m = mask.bool()
+        zero = torch.zeros_like(kf)
+        return torch.where(m[..., 0:1], kf, zero), torch.where(m[..., 1:2], lc, zero)
+
+
 def ppo_actor_tdmodule(
     encoder: SharedTemporalEncoder,
     heads: BernoulliHeads,
@@ -233,8 +241,14 @@ def ppo_actor_tdmodule(
     names: tuple[str, str] = BERNOULLI_ACTIONS,
     action_key: str = "action",
     return_log_prob: bool = True,
+    mask_key: NestedKey | None = None,
 ) -> ProbabilisticActor:
     """Multitask PPO policy: encoder -> ``BernoulliHeads`` -> ``CompositeDistribution``.
+
+    ``mask_key``: an entry (..., 2) bool saying, per step, whether the keyframe / loop head
+    decides there; where it is False the head's logit is replaced by a constant 0 (p = 0.5,
+    no gradient), so that a step decided by someone else (a forced decision) adds nothing to the
+    PPO ratio, the entropy or the heads' gradients — it is not trained on as the policy's.
 
     Writes ``bias`` / ``policy_obs`` / next recurrent state (encoder), the logits at
     ``("params", name, "logits")`` (..., 1), and the float 0/1 actions at ``(action_key, name)``
@@ -248,7 +262,13 @@ def ppo_actor_tdmodule(
         in_keys=[out_keys[1]],
         out_keys=[("params", names[0], "logits"), ("params", names[1], "logits")],
     )
-    backbone = TensorDictSequential(encoder_tdmodule(encoder, in_keys, out_keys), head_module)
+    modules: list[TensorDictModule] = [encoder_tdmodule(encoder, in_keys, out_keys), head_module]
+    if mask_key is not None:
+        logits = [("params", names[0], "logits"), ("params", names[1], "logits")]
+        modules.append(
+            TensorDictModule(_MaskedLogits(), in_keys=[*logits, mask_key], out_keys=logits)
+        )
+    backbone = TensorDictSequential(*modules)
     return ProbabilisticActor(
         backbone,
         in_keys=["params"],
@@ -309,7 +329,13 @@ def ppo_gaussian_actor_tdmodule(
     encoder's outputs and next recurrent state as :func:`ppo_actor_tdmodule`. The default
     interaction is the deterministic action (the squashed location)."""
     head_module = TensorDictModule(head, in_keys=[out_keys[1]], out_keys=["loc", "scale"])
-    backbone = TensorDictSequential(encoder_tdmodule(encoder, in_keys, out_keys), head_module)
+    modules: list[TensorDictModule] = [encoder_tdmodule(encoder, in_keys, out_keys), head_module]
+    if mask_key is not None:
+        logits = [("params", names[0], "logits"), ("params", names[1], "logits")]
+        modules.append(
+            TensorDictModule(_MaskedLogits(), in_keys=[*logits, mask_key], out_keys=logits)
+        )
+    backbone = TensorDictSequential(*modules)
     return ProbabilisticActor(
         backbone,
         in_keys=["loc", "scale"],

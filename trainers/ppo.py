@@ -86,7 +86,15 @@ REWARD_BRANCHES = "reward_branches"
 DONE_BRANCHES = "done_branches"
 TERMINATED_BRANCHES = "terminated_branches"
 
-OBS_KEYS = ("imu", "imu_mask", "context", "recurrent_state_h", "recurrent_state_c", "is_init")
+OBS_KEYS = (
+    "imu",
+    "imu_mask",
+    "context",
+    "action_mask",
+    "recurrent_state_h",
+    "recurrent_state_c",
+    "is_init",
+)
 
 
 @domains(
@@ -218,7 +226,12 @@ class PpoTrainer(TrainerScaffold):
         with set_composite_lp_aggregate(False):
             if isinstance(self.heads, BernoulliHeads):
                 assert isinstance(self.value_heads, ValueHeads)
-                self.actor = ppo_actor_tdmodule(self.encoder, self.heads)
+                # an env with an "action_mask" (LioGateEnv) marks the points a head does not
+                # decide: their logits are held constant there (see ppo_actor_tdmodule)
+                masked = "action_mask" in env.observation_spec.keys()
+                self.actor = ppo_actor_tdmodule(
+                    self.encoder, self.heads, mask_key="action_mask" if masked else None
+                )
                 self.critic = ppo_value_tdmodule(self.encoder, self.value_heads)
             else:
                 assert isinstance(self.value_heads, ScalarValueHead)
@@ -265,6 +278,7 @@ class PpoTrainer(TrainerScaffold):
         self._episode_start_env: dict[str, Any] = {}  # the env's carried values at its reset
         self._step_keys: tuple[Any, ...] = (
             *OBS_KEYS,
+            "bias_target",
             "action",
             *(("action_log_prob",) if self.heads_kind == "gaussian" else ()),
             ("next", "imu"),
@@ -562,6 +576,8 @@ class PpoTrainer(TrainerScaffold):
                 "actions": [dict(a) for a in self._episode_actions],
             },
             "last_observation": None if self._td is None else self._td.to("cpu").clone(),
+            # what the env keeps for deployment (LioGateEnv: its statistics and gate settings)
+            "env_record": self.base_env.record() if hasattr(self.base_env, "record") else {},
             "logger": None if self.logger is None else self.logger.state(),
             "config": asdict(self.config),
         }

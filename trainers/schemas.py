@@ -45,6 +45,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from adaptive_slam.config_build import Domain, field_domains
 from adaptive_slam.envs.factories import make_slam2d_keyframe_env, make_slam2d_param_env
 from adaptive_slam.envs.keyframe_gate import KeyframeRewardConfig
+from adaptive_slam.envs.lio_gate import make_lio_gate_env
 from adaptive_slam.envs.param_adapt import Context, PoseObs
 from adaptive_slam.envs.race import make_race_env
 from adaptive_slam.envs.reward import RewardConfig
@@ -229,6 +230,8 @@ _BOUNDS = (
 ParamEnvSchema = schema_of(make_slam2d_param_env, "ParamEnvSchema")
 #: ``env/slam2d_keyframe``: made from :func:`adaptive_slam.envs.factories.make_slam2d_keyframe_env`.
 KeyframeEnvSchema = schema_of(make_slam2d_keyframe_env, "KeyframeEnvSchema")
+#: ``env/lio_gate``: made from :func:`adaptive_slam.envs.lio_gate.make_lio_gate_env`.
+LioGateEnvSchema = schema_of(make_lio_gate_env, "LioGateEnvSchema")
 
 
 #: ``env/race``: made from :func:`adaptive_slam.envs.race.make_race_env` (``frontend`` is the
@@ -337,6 +340,7 @@ SCHEMAS: tuple[tuple[str | None, str, type], ...] = (
     (None, "train_schema", TrainSchema),
     ("env", "slam2d_params_schema", ParamEnvSchema),
     ("env", "slam2d_keyframe_schema", KeyframeEnvSchema),
+    ("env", "lio_gate_schema", LioGateEnvSchema),
     ("env", "race_schema", RaceEnvSchema),
     ("reward", "racing_schema", RacingRewardSchema),
     ("reward", "keyframe_schema", KeyframeRewardSchema),

@@ -155,11 +155,23 @@ def run_lio(
     config: LioConfig | None = None,
     imu_graph: str = "separate",
     loam_features: bool = False,
+    controller: str | Path | None = None,
+    heads: str = "full",
+    loop_threshold: float | None = None,
 ) -> LioRun:
     """Check the inputs, run the pipeline over the first ``frames`` sweeps (all when
-    ``None``) and evaluate (see the module docstring)."""
+    ``None``) and evaluate (see the module docstring). ``controller``: a checkpoint directory of
+    ``adaptive-slam train experiment=multitask_lio`` whose heads take the decisions by the
+    paper's deployment rules (``lio.gate``); ``heads`` which act (:data:`HEAD_ROWS`: the
+    ablation rows), ``loop_threshold`` τ (default: the checkpoint's gate setting)."""
     from adaptive_slam.datasets.lio_sequence import read_lio_sequence
 
+    gate = None
+    if controller is not None:
+        # checked even for --heads none, which then runs the heuristic back-end alone
+        gate = load_controller(controller, heads, loop_threshold)
+        if heads == "none":
+            gate = None
     seq = read_lio_sequence(data)
     n = len(seq)
     if frames is not None:
@@ -178,16 +190,100 @@ def run_lio(
         use_imu=use_imu, imu_graph=imu_graph, features=FeatureConfig() if loam_features else None
     )
     slam = LioSlam(seq.imu if cfg.use_imu else None, cfg)
+    session = None
+    if gate is not None:
+        from adaptive_slam.lio.gate import GateSession
+
+        policy, stats, gate_cfg = gate
+        session = GateSession(slam, gate_cfg, stats, mode="threshold")
     wall, reading = 0.0, 0.0
     for i in range(n):
         t0 = time.perf_counter()
         scan = seq.scan(i)
         t1 = time.perf_counter()
-        slam.step(scan)
+        if session is None:
+            slam.step(scan)
+        else:
+            session.step(scan, policy)
         wall += time.perf_counter() - t1
         reading += t1 - t0
     times, poses = slam.trajectory()
-    return LioRun(slam, times, poses, ref, evaluate(slam, times, poses, ref, wall, reading))
+    metrics = evaluate(slam, times, poses, ref, wall, reading)
+    if getattr(seq, "biases_known", False):
+        metrics.update(bias_errors(slam, seq.imu, session))
+    if session is not None:
+        metrics["controller"] = {
+            "checkpoint": str(controller),
+            "heads": heads,
+            "loop_threshold": session.cfg.loop_threshold,
+            "keyframe_threshold": session.cfg.keyframe_threshold,
+            "prefilter": [session.heuristic.min_translation_m, session.heuristic.min_rotation_rad],
+            **session.counts,
+            "bias_updates": session.bias_updates,
+            "bias_anomalies": session.bias_anomalies,
+            "policy_ms_median": float(np.median(policy.ms)) if policy.ms else None,
+        }
+    return LioRun(slam, times, poses, ref, metrics)
+
+
+#: The controller's ablation rows (the paper's Table II): which heads act.
+HEAD_ROWS = {
+    "none": (False, False, False),
+    "imu": (True, False, False),
+    "imu_kf": (True, True, False),
+    "full": (True, True, True),
+}
+
+
+def load_controller(
+    path: str | Path, heads: str, loop_threshold: float | None
+) -> tuple[Any, Any, Any]:
+    """The deployed controller of a checkpoint: (policy, statistics, gate settings) with the
+    ``heads`` of an ablation row and τ. Refused (exit 2) before any work when it is not one."""
+    import torch
+
+    from adaptive_slam.envs.lio_gate import LearnedGate, gate_from_record
+
+    if heads not in HEAD_ROWS:
+        raise ConfigError(f"--heads {heads!r}: use one of {', '.join(HEAD_ROWS)}")
+    policy, record = LearnedGate.from_checkpoint(path)
+    bias, kf, lc = HEAD_ROWS[heads]
+    overrides: dict[str, Any] = {"bias_head": bias, "keyframe_head": kf, "loop_head": lc}
+    if loop_threshold is not None:
+        if not 0.0 <= loop_threshold <= 1.0:
+            raise ConfigError(f"--loop-threshold {loop_threshold!r}: must be in [0, 1]")
+        overrides["loop_threshold"] = float(loop_threshold)
+    stats, gate_cfg = gate_from_record(record, Path(path), **overrides)
+    torch.set_num_threads(1)  # one decision at a time: one thread is the fastest (guide)
+    return policy, stats, gate_cfg
+
+
+def bias_errors(slam: LioSlam, imu: Any, session: Any) -> dict[str, Any]:
+    """RMSE against the true biases of the back-end's estimate (its IMU state at each keyframe)
+    and, with a controller, of the IMU head's smoothed estimate (after each update): acc m/s²,
+    gyro rad/s."""
+    def truth(stamps: FloatArray) -> FloatArray:
+        i = np.clip(np.searchsorted(imu.times, stamps), 0, len(imu.times) - 1)
+        return np.hstack([imu.acc_bias[i], imu.gyro_bias[i]])
+
+    def rmse(stamps: FloatArray, est: FloatArray) -> dict[str, float]:
+        err = est - truth(stamps)
+        return {
+            "acc": float(np.sqrt(np.mean(err[:, :3] ** 2))),
+            "gyro": float(np.sqrt(np.mean(err[:, 3:] ** 2))),
+        }
+
+    out: dict[str, Any] = {}
+    rows = [r for r in slam.keyframe_table() if "ba_x" in r]
+    if rows:
+        cols = ("ba_x", "ba_y", "ba_z", "bg_x", "bg_y", "bg_z")
+        est = np.array([[r[c] for c in cols] for r in rows])
+        out["bias_rmse_backend"] = rmse(np.array([r["stamp"] for r in rows]), est)
+    if session is not None and session.bias_history:
+        stamps = np.array([t for t, _ in session.bias_history])
+        est = np.array([b for _, b in session.bias_history])
+        out["bias_rmse_head"] = rmse(stamps, est)
+    return out
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -227,6 +323,9 @@ def run_lio_command(
     frames: int | None,
     imu_graph: str = "separate",
     loam_features: bool = False,
+    controller: str | None = None,
+    heads: str = "full",
+    loop_threshold: float | None = None,
 ) -> LioRun:
     """The command: the output location proven first, then :func:`run_lio`, then the set
     written and committed."""
@@ -238,6 +337,9 @@ def run_lio_command(
             frames=frames,
             imu_graph=imu_graph,
             loam_features=loam_features,
+            controller=controller,
+            heads=heads,
+            loop_threshold=loop_threshold,
         )
         with outputs.writing() as staging:
             write_outputs(run, staging)

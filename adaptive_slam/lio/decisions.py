@@ -138,6 +138,16 @@ class HeuristicDecisions:
         return "none"
 
 
+@dataclass(frozen=True)
+class DecisionRequest:
+    """A decision the LIO system waits for (``LioSlam.process`` yields it): the ``candidate``
+    (:class:`KeyframeCandidate` or :class:`LoopCandidate`) and ``started``, the
+    ``time.perf_counter()`` at which its assembly began (the hook's cost is measured from it)."""
+
+    candidate: KeyframeCandidate | LoopCandidate
+    started: float
+
+
 @dataclass
 class DecisionLog:
     """Every decision with its inputs, in the order taken, and the hooks' cost: ``rows`` (one
@@ -152,8 +162,7 @@ class DecisionLog:
         """Ask ``hooks`` about a keyframe candidate assembled since ``started``
         (``time.perf_counter()``) and record it."""
         decision = bool(hooks.keyframe(candidate))
-        self.rows.append({"kind": "keyframe", **asdict(candidate), "decision": int(decision)})
-        self.hook_ms.append(1e3 * (time.perf_counter() - started))
+        self.record(DecisionRequest(candidate, started), decision)
         return decision
 
     def loop(self, hooks: Decisions, candidate: LoopCandidate, started: float) -> LoopChoice:
@@ -161,9 +170,29 @@ class DecisionLog:
         choice = hooks.attempt_loop(candidate)
         if choice not in ("none", "radius", "scan_context"):
             raise ValueError(f"attempt_loop returned {choice!r}: use none, radius or scan_context")
-        self.rows.append({"kind": "loop", **asdict(candidate), "decision": choice})
-        self.hook_ms.append(1e3 * (time.perf_counter() - started))
+        self.record(DecisionRequest(candidate, started), choice)
         return choice
+
+    def ask(self, hooks: Decisions, request: DecisionRequest) -> bool | LoopChoice:
+        """Ask ``hooks`` about ``request`` (either kind) and record the answer."""
+        if isinstance(request.candidate, KeyframeCandidate):
+            return self.keyframe(hooks, request.candidate, request.started)
+        return self.loop(hooks, request.candidate, request.started)
+
+    def record(
+        self, request: DecisionRequest, decision: bool | LoopChoice, **extra: Any
+    ) -> None:
+        """Record a decision taken on ``request`` (by whatever took it), with ``extra`` fields
+        (a learned controller's probabilities, whether it was forced, …); the hook's cost runs
+        from ``request.started`` to now."""
+        c = request.candidate
+        if isinstance(c, KeyframeCandidate):
+            row = {"kind": "keyframe", **asdict(c), "decision": int(bool(decision))}
+        else:
+            row = {"kind": "loop", **asdict(c), "decision": decision}
+        row.update(extra)
+        self.rows.append(row)
+        self.hook_ms.append(1e3 * (time.perf_counter() - request.started))
 
     def verified(self, **outcome: Any) -> None:
         """Add the verification's outcome (fitness, converged, accepted, …) to the last row."""

@@ -46,6 +46,25 @@ class KeyframeState:
         return gtsam.imuBias.ConstantBias(self.acc_bias, self.gyro_bias)
 
 
+@dataclass(frozen=True)
+class BiasPrior:
+    """A bias estimate injected into a graph as a prior factor on a bias state (the multitask
+    controller's IMU head): ``acc`` / ``gyro`` (3,) biases, ``sigmas`` (m/s², rad/s) of the
+    prior (per axis, the same on the three)."""
+
+    acc: FloatArray
+    gyro: FloatArray
+    sigmas: tuple[float, float]
+
+    def factor(self, key: int) -> gtsam.PriorFactorConstantBias:
+        """The ``PriorFactorConstantBias`` on ``key``."""
+        noise = gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([self.sigmas[0]] * 3 + [self.sigmas[1]] * 3)
+        )
+        bias = gtsam.imuBias.ConstantBias(np.asarray(self.acc, float), np.asarray(self.gyro, float))
+        return gtsam.PriorFactorConstantBias(key, bias, noise)
+
+
 def pose_sigmas(rotation_rad: float, translation_m: float) -> gtsam.noiseModel.Diagonal:
     """A diagonal Pose3 noise model (GTSAM's order: rotation first)."""
     return gtsam.noiseModel.Diagonal.Sigmas(
@@ -134,10 +153,11 @@ class KeyframeGraph:
         odometry: FloatArray,
         odometry_noise: gtsam.noiseModel.Base,
         pim: gtsam.PreintegratedCombinedMeasurements | None,
+        bias_prior: BiasPrior | None = None,
     ) -> int:
         """Keyframe k = ``n_keyframes`` with initial value ``guess``, the LiDAR-odometry relative
         pose ``odometry`` (4, 4) from keyframe k − 1 and, with the IMU, the preintegrated
-        measurement ``pim`` between them; returns k."""
+        measurement ``pim`` between them and ``bias_prior`` on its bias; returns k."""
         k = self.n_keyframes
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(odometry), odometry_noise))
@@ -151,6 +171,8 @@ class KeyframeGraph:
             if self.bias_bound is not None and k % self.bias_bound_every == 0:
                 zero = gtsam.imuBias.ConstantBias(np.zeros(3), np.zeros(3))
                 graph.add(gtsam.PriorFactorConstantBias(B(k), zero, self.bias_bound))
+            if bias_prior is not None:
+                graph.add(bias_prior.factor(B(k)))
         self.n_keyframes = k + 1
         self._update(graph, values, 1)
         return k
@@ -160,11 +182,13 @@ class KeyframeGraph:
         guess: KeyframeState,
         pose_noise: gtsam.noiseModel.Base,
         pim: gtsam.PreintegratedCombinedMeasurements,
+        bias_prior: BiasPrior | None = None,
     ) -> int:
         """Keyframe k = ``n_keyframes`` of an IMU graph anchored on the LiDAR poses (LIO-SAM's
         ``imuPreintegration``): a prior at ``guess.pose`` (the LiDAR odometry's pose, noise
         ``pose_noise``: LIO-SAM's correction noise) and the preintegrated IMU ``pim`` from
-        keyframe k − 1, no between factor; returns k."""
+        keyframe k − 1, no between factor, and ``bias_prior`` (a learned bias estimate) as a
+        ``PriorFactorConstantBias`` on its bias; returns k."""
         if not self.use_imu:
             raise ValueError("add_anchored needs an IMU graph (use_imu=True)")
         k = self.n_keyframes
@@ -175,6 +199,8 @@ class KeyframeGraph:
         values.insert(X(k), pose)
         values.insert(V(k), np.asarray(guess.velocity, float))
         values.insert(B(k), guess.bias())
+        if bias_prior is not None:
+            graph.add(bias_prior.factor(B(k)))
         self.n_keyframes = k + 1
         self._update(graph, values, 1)
         return k

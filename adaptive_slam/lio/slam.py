@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from collections.abc import Generator
 from typing import Any, Protocol
 
 import numpy as np
@@ -50,13 +51,14 @@ from adaptive_slam.lidar.registration import Submap, make_engine
 from adaptive_slam.lio import scan_context as sc
 from adaptive_slam.lio.decisions import (
     DecisionLog,
+    DecisionRequest,
     Decisions,
     HeuristicDecisions,
     KeyframeCandidate,
     LoopCandidate,
 )
 from adaptive_slam.lio.frontend import LocalMap, registration_cloud, submap_of, voxel_downsample
-from adaptive_slam.lio.graph import KeyframeGraph, KeyframeState, pose_sigmas
+from adaptive_slam.lio.graph import BiasPrior, KeyframeGraph, KeyframeState, pose_sigmas
 from adaptive_slam.lio.imu import (
     ImuNoiseModel,
     gravity_aligned_rotation,
@@ -314,6 +316,10 @@ class LioSlam:
         self.imu_stamp = -np.inf
         self._imu_correction: FloatArray | None = None
         self.kf_imu: dict[float, KeyframeState] = {}
+        #: a bias estimate to put on the next IMU states as a prior factor (the multitask
+        #: controller's IMU head; ``None``: none): every node of the separate IMU graph, every
+        #: keyframe of the joint one, until changed
+        self.bias_prior: BiasPrior | None = None
         self.local_map = LocalMap(
             config.local_map_keyframes,
             config.map_voxel_m,
@@ -435,7 +441,23 @@ class LioSlam:
         return res.pose, ratio, fitness, bool(res.converged), int(res.iterations)
 
     def step(self, scan: PointCloudScan) -> FloatArray:
-        """Process one sweep; returns its pose (4, 4, world from sensor at the sweep start)."""
+        """Process one sweep, its decisions taken by the hooks; returns its pose (4, 4, world
+        from sensor at the sweep start)."""
+        sweep = self.process(scan)
+        try:
+            request = next(sweep)
+            while True:
+                request = sweep.send(self.log.ask(self.hooks, request))
+        except StopIteration as done:
+            pose: FloatArray = done.value
+            return pose
+
+    def process(self, scan: PointCloudScan) -> Generator[DecisionRequest, Any, FloatArray]:
+        """:meth:`step` as a generator for a controller that takes the decisions itself: it
+        yields each :class:`~adaptive_slam.lio.decisions.DecisionRequest` (the keyframe
+        decision of the sweep, then the loop decision when it became a keyframe) and is sent
+        the answer (``bool`` / ``LoopChoice``; record it with ``log.record``); its return value
+        (``StopIteration.value``) is the sweep's pose."""
         start = time.perf_counter()
         guess, knots, rel = self._predict(scan)
         if not (np.isfinite(guess).all() and np.isfinite(rel).all()):
@@ -465,7 +487,7 @@ class LioSlam:
         self._stamp_before_prev = self.prev_stamp
         self.prev_pose, self.pose, self.prev_stamp = self.pose, pose, scan.stamp
         self.prev_mid, self.mid = self.mid, pose @ _motion_at(knots, rel, 0.5 * knots[-1])
-        self._decide_keyframe(scan, pose, clouds, ratio, fitness, conv, iters, start)
+        yield from self._decide_keyframe(scan, pose, clouds, ratio, fitness, conv, iters, start)
         assert self.pose is not None
         if self.separate and self.imu_ready and scan.stamp > self.imu_stamp:
             lap = time.perf_counter()
@@ -494,7 +516,7 @@ class LioSlam:
         guess = KeyframeState(
             pose, np.asarray(nav.velocity()), self.imu_state.acc_bias, self.imu_state.gyro_bias
         )
-        n = self.imu_graph.add_anchored(guess, self.correction_noise, pim)
+        n = self.imu_graph.add_anchored(guess, self.correction_noise, pim, self.bias_prior)
         self.imu_state, self.imu_stamp = self.imu_graph.state(n), stamp
         if self.kf_stamp and stamp == self.kf_stamp[-1]:
             self.kf_imu[stamp] = self.imu_state
@@ -572,7 +594,7 @@ class LioSlam:
         conv: bool,
         iters: int,
         start: float,
-    ) -> None:
+    ) -> Generator[DecisionRequest, Any, None]:
         hook_start = time.perf_counter()
         k_prev = len(self.kf_sweep) - 1
         anchor = self.kf_poses[k_prev]
@@ -601,7 +623,7 @@ class LioSlam:
             + (self.imu_graph.last_update_ms if self.imu_graph is not None else 0.0),
             loop_attempts=len(self.loops),
         )
-        if not self.log.keyframe(self.hooks, candidate, hook_start):
+        if not (yield DecisionRequest(candidate, hook_start)):
             self.sweeps.append(
                 SweepRecord(
                     scan.stamp,
@@ -624,7 +646,7 @@ class LioSlam:
             self._initialise_imu()
         lap = self._lap("graph", lap)
         if self.imu_ready and self.cfg.use_imu and self.cfg.loops:
-            self._detect_loop(k, scan.stamp, clouds)
+            yield from self._detect_loop(k, scan.stamp, clouds)
             lap = self._lap("loops", lap)
         self.pose = self.kf_poses[k]
         if k % self.cfg.map_every_keyframes == 0 or self._loop_closed:
@@ -658,7 +680,9 @@ class LioSlam:
             guess = KeyframeState(
                 pose, np.asarray(nav.velocity()), self.kf_state.acc_bias, self.kf_state.gyro_bias
             )
-        k = self.graph.add_keyframe(guess, odometry, self.odometry_noise, pim)
+        k = self.graph.add_keyframe(
+            guess, odometry, self.odometry_noise, pim, self.bias_prior if pim is not None else None
+        )
         self.kf_sweep.append(len(self.sweeps))
         self.kf_stamp.append(stamp)
         self.kf_clouds.append(clouds)
@@ -763,7 +787,9 @@ class LioSlam:
         self._loop_closed = True  # rebuild the local map from the new poses
 
     # -------------------------------------------------------------------------------- loops
-    def _detect_loop(self, k: int, stamp: float, clouds: FloatArray) -> None:
+    def _detect_loop(
+        self, k: int, stamp: float, clouds: FloatArray
+    ) -> Generator[DecisionRequest, Any, None]:
         retrieval_start = time.perf_counter()
         cfg = self.cfg
         positions = np.array([p[:3, 3] for p in self.kf_poses])
@@ -796,7 +822,9 @@ class LioSlam:
             loop_attempts=len(self.loops),
             loops_accepted=sum(lp.accepted for lp in self.loops),
         )
-        choice = self.log.loop(self.hooks, candidate, hook_start)
+        choice = yield DecisionRequest(candidate, hook_start)
+        if choice not in ("none", "radius", "scan_context"):
+            raise ValueError(f"a loop decision of {choice!r}: use none, radius or scan_context")
         if choice == "none":
             return
         self.last_attempt_stamp = stamp
@@ -846,6 +874,14 @@ class LioSlam:
         return pose, float(np.mean(dist**2)) if len(dist) else float("inf"), converged
 
     # ------------------------------------------------------------------------------- output
+    def bias_estimate(self) -> FloatArray | None:
+        """The back-end's current IMU bias (6,: acc, gyro): the IMU graph's last node (the
+        joint graph's last keyframe); ``None`` before the IMU's initialisation."""
+        state = self.imu_state if self.separate else self.kf_state
+        if not self.imu_ready or state is None:
+            return None
+        return np.concatenate([state.acc_bias, state.gyro_bias])
+
     def keyframe_poses(self) -> FloatArray:
         """Keyframe poses (K, 4, 4): the graph's estimates once the IMU is initialised, the
         front-end's before (and in LiDAR-only odometry)."""

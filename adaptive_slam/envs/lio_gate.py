@@ -1,0 +1,472 @@
+"""The multitask controller inside the LIO back-end, as PPO's environment and as the deployed
+controller (the shared-encoder multitask paper; the rules are in :mod:`adaptive_slam.lio.gate`).
+
+:class:`LioGateEnv` — one step per :class:`~adaptive_slam.lio.gate.DecisionPoint` of the LIO
+system over a drive: the keyframe point of every registered sweep, then the loop points of a new
+keyframe. Observations: ``imu`` (t_max, 7) and ``imu_mask`` (the IMU tokens), ``context``,
+``action_mask`` (2,: whether the keyframe / loop head decides at this point — a forced point,
+where H decides, has both False, and the trainer then gives the heads constant logits so that
+it is not trained on as the policy's decision), ``bias_target`` (6,: the simulator's true IMU
+biases at the sweep in the statistics' units, for the IMU head's supervised loss), and the
+per-branch ``reward_keyframe`` / ``reward_loop``. Actions ``keyframe`` / ``loop`` (float 0/1),
+and the encoder's ``bias`` estimate when the actor wrote one (the IMU head: smoothed and
+injected by the session, as deployed). Rewards as the paper (Sec. III-D): r^kf = a(α1‖Δp‖ +
+α2‖Δθ‖ + α3 q) − α4 a, r^lc = a^lc V − β a^lc, standardised with the fixed statistics and
+clipped to ±``reward.r_max``; zero on forced points.
+
+:class:`LearnedGate` — the trained encoder and heads answering a session's points (batch 1, the
+LSTM state carried from point to point): p_kf, u_lc and b̂ in one forward pass.
+:func:`make_lio_gate_env` builds the env for Hydra (``conf/env/lio_gate.yaml``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from adaptive_slam.config_build import at_least, build_dataclass, domains
+from adaptive_slam.envs.keyframe_gate import KeyframeRewardConfig
+from adaptive_slam.envs.traits import ActionKind, env_traits
+from adaptive_slam.errors import ConfigError, InputFormatError
+from adaptive_slam.lio.gate import (
+    CONTEXT_FIELDS,
+    TOKEN_FIELDS,
+    DecisionPoint,
+    GateAction,
+    GateConfig,
+    GateSession,
+    ObservationStats,
+    collect_statistics,
+    statistics_config,
+)
+from adaptive_slam.lio.slam import LioConfig, LioSlam, LioSource
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["LearnedGate", "LioGateEnv", "load_sources", "make_lio_gate_env"]
+
+#: The loop block a drive list may name as ``synthetic:SEED:SWEEPS`` (``lio.synthetic``): three
+#: laps of an 80 × 60 m block, the only training drive with revisits (KITTI 04 and 00's first
+#: 600 sweeps hold none).
+SYNTHETIC_PREFIX = "synthetic:"
+
+#: The LIO-specific reward weights (``conf/reward/lio_gate.yaml``): a keep breaks even at
+#: LIO-SAM's 1 m (α1 = 1 /m) or 0.2 rad (α2 = 5 /rad) for q = 0.9 (α3 = 0.5, α4 = 1.45); a loop
+#: trigger pays off when more than one verification in five passes (β = 0.2).
+LIO_REWARD = KeyframeRewardConfig(alpha1=1.0, alpha2=5.0, alpha3=0.5, alpha4=1.45, r_max=5.0)
+
+
+def load_sources(drives: Sequence[str]) -> list[tuple[str, LioSource]]:
+    """The drives of a drive list: folders ``read_lio_sequence`` reads, or
+    ``synthetic:SEED:SWEEPS``. Each must carry its true IMU biases (simulated drives) — the IMU
+    head is trained on them; a drive that does not is refused naming it."""
+    from adaptive_slam.datasets.lio_sequence import read_lio_sequence
+    from adaptive_slam.lio.synthetic import synthetic_drive
+    from adaptive_slam.sim.lidar3d import LidarModel
+
+    out: list[tuple[str, LioSource]] = []
+    if not drives:
+        raise ConfigError("env.drives: give at least one drive")
+    for spec in drives:
+        spec = str(spec)
+        if spec.startswith(SYNTHETIC_PREFIX):
+            parts = spec[len(SYNTHETIC_PREFIX) :].split(":")
+            try:
+                seed, sweeps = int(parts[0]), int(parts[1]) if len(parts) > 1 else 700
+            except ValueError:
+                raise ConfigError(
+                    f"env.drives: {spec!r}: use synthetic:SEED or synthetic:SEED:SWEEPS"
+                ) from None
+            lidar = LidarModel(n_rings=32, n_columns=512, max_range_m=80.0)
+            seq: Any = synthetic_drive(sweeps, seed=seed, width_m=80, height_m=60, lidar=lidar)
+        else:
+            path = Path(spec)
+            if not path.is_dir():
+                raise ConfigError(
+                    f"env.drives: {spec}: no such drive folder (make one with adaptive-slam "
+                    f"simulate-drive --poses ../shared/data/kitti-poses/04.txt --seed 1 --out {spec})"
+                )
+            seq = read_lio_sequence(path)
+            if not getattr(seq, "biases_known", False):
+                raise ConfigError(
+                    f"env.drives: {spec}: the drive has no true IMU biases (a simulated drive "
+                    "has them in imu.csv); the IMU head cannot be trained on it"
+                )
+        out.append((spec, seq))
+    return out
+
+
+def bias_at(source: LioSource, stamp: float) -> FloatArray:
+    """The true IMU biases (6,) at ``stamp`` (the nearest sample)."""
+    imu = source.imu
+    i = int(np.clip(np.searchsorted(imu.times, stamp), 0, len(imu.times) - 1))
+    return np.concatenate([imu.acc_bias[i], imu.gyro_bias[i]])
+
+
+def compute_statistics(
+    sources: Sequence[tuple[str, LioSource]],
+    lio: LioConfig,
+    gate: GateConfig,
+    reward: KeyframeRewardConfig,
+    max_sweeps: int | None,
+) -> ObservationStats:
+    """:func:`~adaptive_slam.lio.gate.collect_statistics` over the first ``max_sweeps`` sweeps
+    of each source, H deciding."""
+    by_name = dict(sources)
+
+    def runs():  # type: ignore[no-untyped-def]
+        for name, src in sources:
+            session = GateSession(
+                LioSlam(src.imu, lio), statistics_config(gate), None, mode="heuristic"
+            )
+            n = len(src.stamps) if max_sweeps is None else min(len(src.stamps), max_sweeps)
+            yield name, session, (src.scan(i) for i in range(n))
+
+    return collect_statistics(
+        runs(),
+        reward.keyframe_reward,
+        reward.loop_reward,
+        lambda name, stamp: bias_at(by_name[name], stamp),
+    )
+
+
+class LioGateEnv(EnvBase):
+    """PPO's environment for the multitask heads inside the LIO back-end (module docstring).
+
+    Episode ``e`` runs the LIO over ``sources[(seed + e) % n]`` from a sweep drawn with seed
+    ``seed + e`` (``max_sweeps`` sweeps; ``None``: the whole drive from its start), truncated
+    after ``max_steps`` decision points when given.
+    :attr:`last_info` describes the last step (ground truth kept out of the observation)."""
+
+    def __init__(
+        self,
+        sources: Sequence[tuple[str, LioSource]],
+        stats: ObservationStats,
+        *,
+        lio: LioConfig = LioConfig(),
+        gate: GateConfig = GateConfig(),
+        reward: KeyframeRewardConfig = LIO_REWARD,
+        max_sweeps: int | None = 300,
+        max_steps: int | None = None,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        super().__init__(device=device, batch_size=torch.Size([]))
+        self.max_steps = max_steps
+        if not sources:
+            raise ConfigError("LioGateEnv needs at least one drive")
+        self.sources = list(sources)
+        self.stats = stats
+        self.lio = lio
+        self.gate = gate
+        self.reward_config = reward
+        self.max_sweeps = max_sweeps
+        self.last_info: dict[str, Any] = {}
+        self._seed = 0
+        self._episode = 0
+        self._gen: Any = None
+        self._point: DecisionPoint | None = None
+        self.session: GateSession | None = None
+        self._make_specs()
+
+    def _make_specs(self) -> None:
+        f32, t = torch.float32, self.gate.t_max
+        self.observation_spec = Composite(
+            imu=Unbounded(shape=(t, len(TOKEN_FIELDS)), dtype=f32),
+            imu_mask=Categorical(n=2, shape=(t,), dtype=torch.bool),
+            context=Unbounded(shape=(len(CONTEXT_FIELDS),), dtype=f32),
+            action_mask=Categorical(n=2, shape=(2,), dtype=torch.bool),
+            bias_target=Unbounded(shape=(6,), dtype=f32),
+            reward_keyframe=Unbounded(shape=(1,), dtype=f32),
+            reward_loop=Unbounded(shape=(1,), dtype=f32),
+        )
+        self.action_spec = Composite(keyframe=Binary(n=1, dtype=f32), loop=Binary(n=1, dtype=f32))
+        self.reward_spec = Unbounded(shape=(1,), dtype=f32)
+        self.done_spec = Composite(
+            done=Categorical(n=2, shape=(1,), dtype=torch.bool),
+            terminated=Categorical(n=2, shape=(1,), dtype=torch.bool),
+            truncated=Categorical(n=2, shape=(1,), dtype=torch.bool),
+        )
+
+    # --- EnvBase -------------------------------------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        self._seed = int(seed or 0)
+        self._episode = 0
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        e = self._seed + self._episode
+        self._episode += 1
+        name, src = self.sources[e % len(self.sources)]
+        n = len(src.stamps)
+        start = 0
+        if self.max_sweeps is not None and n > self.max_sweeps:
+            start = int(np.random.default_rng(e).integers(0, n - self.max_sweeps + 1))
+        self._source, self._name = src, name
+        self._next = start
+        self._end = n if self.max_sweeps is None else min(n, start + self.max_sweeps)
+        self.session = GateSession(
+            LioSlam(src.imu, self.lio), self.gate, self.stats, mode="sample"
+        )
+        self._gen = None
+        self._steps = 0
+        self._point = self._advance()
+        if self._point is None:
+            raise ConfigError(f"drive {name}: no decision point in sweeps {start}..{self._end}")
+        self.last_info = {"drive": name, "start_sweep": start}
+        return self._output(self._point, 0.0, 0.0, done=False, with_reward=False)
+
+    def _advance(self, action: GateAction | None = None) -> DecisionPoint | None:
+        """Send ``action`` to the waiting point (if any) and run on to the next point; ``None``
+        at the end of the episode's sweeps."""
+        if self._gen is not None and action is not None:
+            try:
+                return self._gen.send(action)  # type: ignore[no-any-return]
+            except StopIteration:
+                self._gen = None
+        while self._next < self._end:
+            assert self.session is not None
+            self._gen = self.session.sweep(self._source.scan(self._next))
+            self._next += 1
+            try:
+                return next(self._gen)  # type: ignore[no-any-return]
+            except StopIteration:
+                self._gen = None
+        return None
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        point = self._point
+        if point is None:
+            raise ConfigError("step() after the end of the episode; call reset()")
+        keep = bool(tensordict.get("keyframe").reshape(-1)[0] > 0.5)
+        trigger = bool(tensordict.get("loop").reshape(-1)[0] > 0.5)
+        bias = tensordict.get("bias", None)
+        action = GateAction(
+            keep=keep,
+            trigger=trigger,
+            bias=None if bias is None else bias.detach().cpu().reshape(-1).double().numpy(),
+        )
+        nxt = self._advance(action)
+        assert self.session is not None
+        r_kf = r_lc = 0.0
+        cfg, stats, clip = self.reward_config, self.stats, self.reward_config.r_max
+        verified = None
+        if point.live and point.kind == "keyframe":
+            raw = cfg.keyframe_reward(keep, point.motion_m, point.motion_rad, point.quality)
+            r_kf = _standardise(raw, stats.reward_keyframe, clip)
+        elif point.live:
+            outcome = self.session.loop_outcome() if trigger else None
+            verified = bool(outcome and outcome["accepted"])
+            raw = cfg.loop_reward(trigger and outcome is not None, verified)
+            r_lc = _standardise(raw, stats.reward_loop, clip)
+        slam = self.session.slam
+        self.last_info = {
+            "drive": self._name,
+            "sweep": self._next - 1,
+            "kind": point.kind,
+            "live": point.live,
+            "reason": point.reason,
+            "heuristic": point.heuristic,
+            "keyframe_action": keep,
+            "loop_action": trigger,
+            "loop_verified": verified,
+            "reward_keyframe": r_kf,
+            "reward_loop": r_lc,
+            "n_keyframes": len(slam.kf_poses),
+            "n_loop_attempts": len(slam.loops),
+            "n_loops_accepted": sum(lp.accepted for lp in slam.loops),
+        }
+        self._point = nxt
+        self._steps += 1
+        if self.max_steps is not None and self._steps >= self.max_steps and nxt is not None:
+            self._point = None
+            return self._output(nxt, r_kf, r_lc, done=True, with_reward=True, truncated=True)
+        if nxt is None:
+            truncated = self._end < len(self._source.stamps)
+            return self._output(
+                point, r_kf, r_lc, done=True, with_reward=True, truncated=truncated
+            )
+        return self._output(nxt, r_kf, r_lc, done=False, with_reward=True)
+
+    def _output(
+        self,
+        point: DecisionPoint,
+        r_kf: float,
+        r_lc: float,
+        *,
+        done: bool,
+        with_reward: bool,
+        truncated: bool = False,
+    ) -> TensorDictBase:
+        f32 = torch.float32
+        stamp = point.stamp if np.isfinite(point.stamp) else self._last_stamp
+        self._last_stamp = stamp
+        target = bias_at(self._source, stamp) / self.stats.bias_std
+        live_kf = point.live and point.kind == "keyframe"
+        live_lc = point.live and point.kind != "keyframe"
+        out: dict[str, torch.Tensor] = {
+            "imu": torch.as_tensor(point.imu),
+            "imu_mask": torch.as_tensor(point.imu_mask),
+            "context": torch.as_tensor(point.context),
+            "action_mask": torch.tensor([live_kf, live_lc]),
+            "bias_target": torch.as_tensor(target, dtype=f32),
+            "reward_keyframe": torch.tensor([r_kf], dtype=f32),
+            "reward_loop": torch.tensor([r_lc], dtype=f32),
+            "done": torch.tensor([done]),
+            "terminated": torch.tensor([done and not truncated]),
+            "truncated": torch.tensor([truncated]),
+        }
+        if with_reward:
+            out["reward"] = torch.tensor([r_kf + r_lc], dtype=f32)
+        return TensorDict(out, batch_size=torch.Size([]), device=self.device)
+
+    _last_stamp = 0.0
+
+    def record(self) -> dict[str, Any]:
+        """What a checkpoint keeps for deployment (:func:`gate_record`)."""
+        return gate_record(self)
+
+
+def _standardise(raw: float, mean_std: tuple[float, float], clip: float | None) -> float:
+    value = (raw - mean_std[0]) / max(mean_std[1], 1e-9)
+    return value if clip is None else float(np.clip(value, -clip, clip))
+
+
+@env_traits("imu", "imu_mask", "context", "action_mask", "bias_target", action=ActionKind.binary)
+@domains(max_sweeps=at_least(1), stats_sweeps=at_least(1), max_steps=at_least(1))
+def make_lio_gate_env(
+    drives: Sequence[str] = ("outputs/train_drives/04s1",),
+    stats_path: str | None = None,
+    reward: KeyframeRewardConfig | None = None,
+    *,
+    max_sweeps: int | None = 300,
+    max_steps: int | None = None,
+    stats_sweeps: int | None = 300,
+    gate: Mapping[str, Any] | None = None,
+    lio: Mapping[str, Any] | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+) -> LioGateEnv:
+    """:class:`LioGateEnv` over ``drives`` (see :func:`load_sources`), ``gate`` and ``lio``
+    overriding fields of :class:`~adaptive_slam.lio.gate.GateConfig` and
+    :class:`~adaptive_slam.lio.slam.LioConfig`. The fixed standardisation statistics are read
+    from ``stats_path`` when that file exists, else computed over the first ``stats_sweeps``
+    sweeps of every drive with H deciding and written there (``None``: not written)."""
+    if reward is not None and not isinstance(reward, KeyframeRewardConfig):
+        raise ConfigError(
+            f"env.reward: the LIO gate env takes a KeyframeRewardConfig (reward=lio_gate), "
+            f"got {type(reward).__name__}"
+        )
+    gate_cfg = build_dataclass(GateConfig, dict(gate or {}), prefix="env.gate")
+    lio_cfg = build_dataclass(LioConfig, dict(lio or {}), prefix="env.lio")
+    reward_cfg = reward or LIO_REWARD
+    sources = load_sources(list(drives))
+    path = None if stats_path is None else Path(stats_path)
+    if path is not None and path.exists():
+        stats = ObservationStats.load(path)
+    else:
+        stats = compute_statistics(sources, lio_cfg, gate_cfg, reward_cfg, stats_sweeps)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            stats.save(path)
+    env = LioGateEnv(
+        sources,
+        stats,
+        lio=lio_cfg,
+        gate=gate_cfg,
+        reward=reward_cfg,
+        max_sweeps=max_sweeps,
+        max_steps=max_steps,
+        device=device,
+    )
+    env.set_seed(seed)
+    return env
+
+
+# ------------------------------------------------------------------------------ deployment
+class LearnedGate:
+    """The trained encoder and heads as a session's policy (batch 1, LSTM state carried, one
+    forward pass per point giving p_kf, u_lc and b̂). ``from_checkpoint`` reads a PPO
+    checkpoint directory of ``experiment=multitask_lio`` and the statistics its env used."""
+
+    def __init__(self, encoder: torch.nn.Module, heads: torch.nn.Module) -> None:
+        self.encoder = encoder.eval()
+        self.heads = heads.eval()
+        self.state: Any = None
+        self.ms: list[float] = []
+
+    def __call__(self, point: DecisionPoint) -> GateAction:
+        import time
+
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            out = self.encoder(
+                torch.as_tensor(point.imu)[None],
+                torch.as_tensor(point.context)[None],
+                torch.as_tensor(point.imu_mask)[None],
+                self.state,
+            )
+            self.state = out.state
+            kf_logit, lc_logit = self.heads(out.policy_obs)
+        bias = out.bias[0].double().numpy() if point.kind == "keyframe" else None
+        action = GateAction(
+            p_keyframe=float(torch.sigmoid(kf_logit).reshape(-1)[0]),
+            u_loop=float(torch.sigmoid(lc_logit).reshape(-1)[0]),
+            bias=bias,
+        )
+        self.ms.append(1e3 * (time.perf_counter() - t0))
+        return action
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path) -> tuple[LearnedGate, dict[str, Any]]:
+        """The controller in checkpoint directory ``path`` (``…/checkpoints/last``) and its
+        run's record (``gate.json`` beside ``checkpoints/``: the statistics' path and the gate
+        settings); anything else raises :class:`InputFormatError` naming the path."""
+        from adaptive_slam.modules import BernoulliHeads, SharedTemporalEncoder
+        from adaptive_slam.trainers.checkpoint import read_checkpoint
+
+        state = read_checkpoint(path)
+        spec = state.get("spec", {})
+        if spec.get("env") != "LioGateEnv" or spec.get("heads") != "bernoulli":
+            raise InputFormatError(
+                Path(path), None, f"not a multitask_lio checkpoint (env {spec.get('env')!r})"
+            )
+        encoder = SharedTemporalEncoder(
+            int(spec["imu_dim"]),
+            int(spec["context_dim"]),
+            d_model=int(spec["d_model"]),
+            n_heads=int(spec["n_heads"]),
+        )
+        encoder.load_state_dict(state["encoder"])
+        heads = BernoulliHeads(encoder.policy_readout.out_features)
+        heads.load_state_dict(state["heads"])
+        return cls(encoder, heads), state.get("env_record", {})
+
+
+def gate_record(env: LioGateEnv) -> dict[str, Any]:
+    """What a checkpoint keeps of its env for deployment: the statistics and the gate
+    settings (JSON-ready)."""
+    from dataclasses import asdict
+
+    return {"stats": env.stats.to_json(), "gate": asdict(env.gate)}
+
+
+def gate_from_record(
+    record: Mapping[str, Any], origin: str | Path = "checkpoint", **overrides: Any
+) -> tuple[ObservationStats, GateConfig]:
+    """The statistics and gate settings of :func:`gate_record` (``overrides``: fields of the
+    gate settings, e.g. the heads of an ablation row or a calibrated τ)."""
+    if "stats" not in record or "gate" not in record:
+        raise InputFormatError(origin, None, "holds no gate record (statistics, gate settings)")
+    stats = ObservationStats.from_json(record["stats"], origin)
+    g = dict(record["gate"])
+    for key in ("bias_jump", "bias_clip", "bias_prior_sigmas"):
+        g[key] = tuple(g[key])
+    return stats, replace(GateConfig(**g), **overrides)
