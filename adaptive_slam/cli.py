@@ -339,6 +339,7 @@ def cmd_lio(args: argparse.Namespace) -> int:
         args.controller,
         args.heads,
         args.loop_threshold,
+        args.calibrate_loop_threshold,
     )
     keys = (
         "sweeps",
@@ -938,6 +939,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         metavar="TAU",
         help="with --controller: the loop trigger threshold tau (default: the checkpoint's)",
+    )
+    lio.add_argument(
+        "--calibrate-loop-threshold",
+        action="store_true",
+        help="with --controller: verify every loop candidate's best stream and write the "
+        "calibrated tau (best F1 of u >= tau against the verification) to metrics.json's "
+        "controller.calibration; run on the tuning sequence, then deploy with --loop-threshold",
     )
     lio.add_argument("--frames", type=int, metavar="N", help="process the first N sweeps only")
     lio.add_argument("--out", required=True, help="output directory")

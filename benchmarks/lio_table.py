@@ -29,11 +29,16 @@ The peers' poses are in the frame of their first sweep; SE(3) alignment removes 
 Usage::
 
     python benchmarks/lio_table.py --drives outputs/drives/04 outputs/drives/00 \\
-        [--frames N] [--methods kiss-icp genz-icp ours-lio ours-lidar ours-lio-joint] \\
-        [--json FILE]
+        [--frames N] [--methods kiss-icp genz-icp ours-lio ours-lidar ours-lio-joint \\
+        mt-imu mt-imu-kf mt-full] [--controller CKPT] [--loop-threshold TAU] [--json FILE]
 
 (``ours-lio-joint``: the LIO with its IMU factors in the keyframe graph, the first design; not
-run unless named.)
+run unless named. ``mt-*``: the multitask controller of ``--controller`` — a checkpoint of
+``adaptive-slam train experiment=multitask_lio`` — with the paper's Table II rows: + IMU head, +
+IMU + keyframe heads, full; ``ours-lio`` is its "Base" row, the heuristic back-end. Their extra
+columns: compute per scan (the whole LIO step, the controller's forward passes included) and
+the accelerometer-bias RMSE against the simulator's truth of the back-end's estimate and of the
+IMU head's smoothed one.)
 """
 
 from __future__ import annotations
@@ -56,14 +61,28 @@ from adaptive_slam.errors import AdaptiveSlamError
 from adaptive_slam.geometry.trajectory3d import read_tum3d
 from adaptive_slam.metrics.se3_errors import se3_errors
 
-METHODS = ("kiss-icp", "genz-icp", "ours-lio", "ours-lidar", "ours-lio-joint")
+METHODS = (
+    "kiss-icp",
+    "genz-icp",
+    "ours-lio",
+    "ours-lidar",
+    "ours-lio-joint",
+    "mt-imu",
+    "mt-imu-kf",
+    "mt-full",
+)
 LABELS = {
     "kiss-icp": "kiss-icp",
     "genz-icp": "genz-icp",
     "ours-lio": "ours: heuristic LIO",
     "ours-lidar": "ours: LiDAR-only",
     "ours-lio-joint": "ours: heuristic LIO, one graph (--imu-graph joint)",
+    "mt-imu": "multitask: + IMU head",
+    "mt-imu-kf": "multitask: + IMU + keyframe heads",
+    "mt-full": "multitask: full (IMU + keyframe + loop heads)",
 }
+#: The multitask controller's rows: ``adaptive-slam lio --controller CKPT --heads ROW``.
+CONTROLLER_ROWS = {"mt-imu": "imu", "mt-imu-kf": "imu_kf", "mt-full": "full"}
 LIDAR_ONLY_FLAGS = ("--lidar-only", "--no-imu")
 
 
@@ -172,6 +191,9 @@ def run_ours(
             "keyframes": metrics.get("keyframes"),
             # accepted / attempted loop closures
             "loops": f"{metrics.get('loops_accepted', '?')}/{metrics.get('loop_attempts', '?')}",
+            "bias_rmse_backend": metrics.get("bias_rmse_backend"),
+            "bias_rmse_head": metrics.get("bias_rmse_head"),
+            "controller": metrics.get("controller"),
             "their_metrics": {k: v for k, v in metrics.items() if isinstance(v, (int, float))},
         }
     finally:
@@ -202,7 +224,17 @@ def main() -> int:
     parser.add_argument("--frames", type=int, help="only the first N sweeps of each drive")
     parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS[:4]))
     parser.add_argument("--json", help="also write every figure to this JSON file")
+    parser.add_argument(
+        "--controller",
+        metavar="CKPT",
+        help="the multitask controller's checkpoint for the mt-* rows (adaptive-slam train "
+        "experiment=multitask_lio: <run dir>/checkpoints/last)",
+    )
+    parser.add_argument("--loop-threshold", type=float, metavar="TAU", help="τ for the mt-* rows")
     args = parser.parse_args()
+    if set(CONTROLLER_ROWS) & set(args.methods) and not args.controller:
+        print("lio_table: error: --methods mt-*: give --controller CKPT", file=sys.stderr)
+        return 2
     try:
         drives = [read_lio_sequence(d) for d in args.drives]  # every input checked first
     except AdaptiveSlamError as exc:
@@ -215,15 +247,16 @@ def main() -> int:
     if args.frames is not None and args.frames < 3:
         print(f"lio_table: error: --frames: {args.frames} must be >= 3", file=sys.stderr)
         return 2
-    ours = {"ours-lio", "ours-lidar", "ours-lio-joint"}
+    ours = {"ours-lio", "ours-lidar", "ours-lio-joint", *CONTROLLER_ROWS}
     help_text = _lio_help() if ours & set(args.methods) else None
     rows: list[dict[str, Any]] = []
     header = (
         "| drive | method | sweeps | path [m] | ATE_T [m] | ATE_T [%] | ATE_R [deg] "
-        "| ATE_R origin [deg] | RPE_T 1 s [m] | RPE_R 1 s [deg] | keyframes | loops | scans/s |"
+        "| ATE_R origin [deg] | RPE_T 1 s [m] | RPE_R 1 s [deg] | keyframes | loops | scans/s "
+        "| ms/scan | bias RMSE acc back-end / head [m/s²] |"
     )
     print(header)
-    print("|---" * 13 + "|")
+    print("|---" * 15 + "|")
     for seq in drives:
         n = len(seq) if args.frames is None else min(args.frames, len(seq))
         for method in args.methods:
@@ -233,23 +266,43 @@ def main() -> int:
                 result = run_genz(seq, n)
             else:
                 extra = ["--imu-graph", "joint"] if method == "ours-lio-joint" else []
+                if method in CONTROLLER_ROWS:
+                    extra = ["--controller", args.controller, "--heads", CONTROLLER_ROWS[method]]
+                    if args.loop_threshold is not None:
+                        extra += ["--loop-threshold", str(args.loop_threshold)]
                 result = run_ours(seq, n, method == "ours-lidar", help_text, extra)
             row: dict[str, Any] = {"drive": str(seq.path), "method": LABELS[method], "sweeps": n}
             if "unavailable" in result:
                 row["note"] = result["unavailable"]
                 cells = [seq.name, LABELS[method], str(n), "–", f"not available ({row['note']})"]
-                print("| " + " | ".join(cells + ["–"] * 8) + " |", flush=True)
+                print("| " + " | ".join(cells + ["–"] * 10) + " |", flush=True)
             else:
                 row.update(evaluate(seq, result))
-                for key in ("scans_per_s", "keyframes", "loops", "their_metrics"):
+                for key in (
+                    "scans_per_s",
+                    "keyframes",
+                    "loops",
+                    "bias_rmse_backend",
+                    "bias_rmse_head",
+                    "controller",
+                    "their_metrics",
+                ):
                     row[key] = result.get(key)
+                rate = row["scans_per_s"]
+                bias = "–"
+                if row.get("bias_rmse_backend"):
+                    head = row.get("bias_rmse_head") or {}
+                    bias = f"{row['bias_rmse_backend']['acc']:.4f} / " + (
+                        f"{head['acc']:.4f}" if head else "–"
+                    )
                 print(
                     f"| {seq.name} | {LABELS[method]} | {n} | {row['path_length_m']:.0f} "
                     f"| {row['ATE_T_m']:.3f} | {row['ATE_T_percent']:.2f} "
                     f"| {row['ATE_R_deg']:.3f} | {row['ATE_R_origin_deg']:.3f} "
                     f"| {row['RPE_T_m']:.3f} | {row['RPE_R_deg']:.3f} "
                     f"| {_fmt(row['keyframes'], 0)} | {_fmt(row['loops'], 0)} "
-                    f"| {_fmt(row['scans_per_s'], 1)} |",
+                    f"| {_fmt(row['scans_per_s'], 1)} "
+                    f"| {_fmt(1e3 / rate if rate else None, 1)} | {bias} |",
                     flush=True,
                 )
             rows.append(row)

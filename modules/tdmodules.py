@@ -224,12 +224,16 @@ class _BranchValues(nn.Module):
         return v_kf, v_lc, joint
 
 
+#: The logit of a masked Bernoulli head (``ppo_actor_tdmodule``'s ``mask_key``): "no".
+MASKED_LOGIT = -10.0
+
+
 class _MaskedLogits(nn.Module):
-    # the two heads' logits, each replaced by a constant 0 where its mask column is False
+    # the two heads' logits, each replaced by MASKED_LOGIT where its mask column is False
     def forward(self, kf: Tensor, lc: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
         m = mask.bool()
-        zero = torch.zeros_like(kf)
-        return torch.where(m[..., 0:1], kf, zero), torch.where(m[..., 1:2], lc, zero)
+        off = torch.full_like(kf, MASKED_LOGIT)
+        return torch.where(m[..., 0:1], kf, off), torch.where(m[..., 1:2], lc, off)
 
 
 def ppo_actor_tdmodule(
@@ -246,9 +250,10 @@ def ppo_actor_tdmodule(
     """Multitask PPO policy: encoder -> ``BernoulliHeads`` -> ``CompositeDistribution``.
 
     ``mask_key``: an entry (..., 2) bool saying, per step, whether the keyframe / loop head
-    decides there; where it is False the head's logit is replaced by a constant 0 (p = 0.5,
-    no gradient), so that a step decided by someone else (a forced decision) adds nothing to the
-    PPO ratio, the entropy or the heads' gradients — it is not trained on as the policy's.
+    decides there; where it is False the head's logit is replaced by the constant
+    :data:`MASKED_LOGIT` (p ≈ 5e-5, no gradient), so that a step decided by someone else (a
+    forced decision) adds nothing to the PPO ratio, the entropy or the heads' gradients — it is
+    not trained on as the policy's. (Not 0: a Bernoulli's mode at p = 0.5 is NaN in torch.)
 
     Writes ``bias`` / ``policy_obs`` / next recurrent state (encoder), the logits at
     ``("params", name, "logits")`` (..., 1), and the float 0/1 actions at ``(action_key, name)``

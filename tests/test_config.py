@@ -35,6 +35,7 @@ from omegaconf.errors import ValidationError
 from adaptive_slam.cli import main
 from adaptive_slam.envs import ParamAdaptEnv, RewardConfig
 from adaptive_slam.envs.keyframe_gate import KeyframeGateEnv, KeyframeRewardConfig
+from adaptive_slam.envs.lio_gate import LioGateEnv
 from adaptive_slam.errors import ConfigError
 
 schemas.register_configs()
@@ -57,6 +58,7 @@ GROUPS = (
     "experiment",
     "debug",
     "debug_controller",
+    "debug_env",
 )
 
 
@@ -111,6 +113,9 @@ COMPANIONS = {
     ("env", "slam2d_keyframe"): ["controller=ppo"],
     ("controller", "ppo"): ["env=slam2d_keyframe"],
     ("reward", "keyframe"): ["env=slam2d_keyframe", "controller=ppo"],
+    # the LIO gate's drives are generated files; debug=smoke swaps in a synthetic one
+    ("env", "lio_gate"): ["controller=ppo", "debug=smoke"],
+    ("reward", "lio_gate"): ["env=lio_gate", "controller=ppo", "debug=smoke"],
 }
 
 
@@ -118,6 +123,8 @@ def _option_overrides(group: str, name: str) -> list[str]:
     if group == "debug_controller":  # chosen by config.yaml from ${debug}_${controller}
         controller = name.removeprefix("smoke_")
         return ["debug=smoke", *_option_overrides("controller", controller)]
+    if group == "debug_env":  # chosen by config.yaml from ${debug}_${env}
+        return _option_overrides("env", name.removeprefix("smoke_"))
     return [*COMPANIONS.get((group, name), []), f"{group}={name}"]
 
 
@@ -140,8 +147,12 @@ def test_every_option_composes(conf: Any, group: str, name: str) -> None:
 def test_env_options_instantiate(conf: Any, name: str) -> None:
     cfg = conf(*_option_overrides("env", name), "env.max_steps=5")
     env = builders.make_env(cfg.env)
-    expected = {"slam2d_params": ParamAdaptEnv, "slam2d_keyframe": KeyframeGateEnv}[name]
-    assert isinstance(env, ParamAdaptEnv | KeyframeGateEnv) and type(env) is expected
+    expected = {
+        "slam2d_params": ParamAdaptEnv,
+        "slam2d_keyframe": KeyframeGateEnv,
+        "lio_gate": LioGateEnv,
+    }[name]
+    assert type(env) is expected
     assert env.max_steps == 5
     td = env.reset()
     assert td["done"].shape == (1,) and not bool(td["done"])
@@ -181,6 +192,11 @@ def test_reward_options_instantiate(conf: Any, name: str) -> None:
     reward = builders._instantiate(cfg.reward)
     if name == "keyframe":
         assert reward == KeyframeRewardConfig()  # the env's documented defaults
+        return
+    if name == "lio_gate":
+        from adaptive_slam.envs.lio_gate import LIO_REWARD
+
+        assert reward == LIO_REWARD  # the yaml and the env's defaults agree
         return
     assert isinstance(reward, RewardConfig) and reward.time_source == "compute_cost"
     if name == "racing":  # the paper's constants: 0.005·(20 − max(T, 0))
@@ -610,8 +626,9 @@ def test_experiments_leave_the_context_to_the_controller(
 ) -> None:
     """An experiment preset must not pin the env's context: ``controller=eigen_context`` has to
     reach the env as the eigenvalue context in every preset that runs SAC."""
-    cfg = resolved(conf(f"experiment={experiment}", f"controller={controller}"))
-    if "context" not in cfg["env"]:
+    if "context" not in resolved(conf(f"experiment={experiment}"))["env"]:
+        # (checked first: such a preset may set keys only its own controller has)
         pytest.skip(f"{experiment}: its env has no context switch")
+    cfg = resolved(conf(f"experiment={experiment}", f"controller={controller}"))
     expected = "eigenvalues" if controller == "eigen_context" else "constrainability"
     assert cfg["env"]["context"] == expected

@@ -158,15 +158,23 @@ def run_lio(
     controller: str | Path | None = None,
     heads: str = "full",
     loop_threshold: float | None = None,
+    calibrate: bool = False,
 ) -> LioRun:
     """Check the inputs, run the pipeline over the first ``frames`` sweeps (all when
     ``None``) and evaluate (see the module docstring). ``controller``: a checkpoint directory of
     ``adaptive-slam train experiment=multitask_lio`` whose heads take the decisions by the
     paper's deployment rules (``lio.gate``); ``heads`` which act (:data:`HEAD_ROWS`: the
-    ablation rows), ``loop_threshold`` τ (default: the checkpoint's gate setting)."""
+    ablation rows), ``loop_threshold`` τ (default: the checkpoint's gate setting);
+    ``calibrate``: verify every loop candidate's best stream and write the calibrated τ
+    (``lio.gate.calibrate_loop_threshold``) into the metrics — run it on the tuning sequence and
+    deploy with that τ frozen."""
     from adaptive_slam.datasets.lio_sequence import read_lio_sequence
 
     gate = None
+    if controller is None and (loop_threshold is not None or calibrate or heads != "full"):
+        raise ConfigError(
+            "--heads / --loop-threshold / --calibrate-loop-threshold need --controller CKPT"
+        )
     if controller is not None:
         # checked even for --heads none, which then runs the heuristic back-end alone
         gate = load_controller(controller, heads, loop_threshold)
@@ -195,7 +203,7 @@ def run_lio(
         from adaptive_slam.lio.gate import GateSession
 
         policy, stats, gate_cfg = gate
-        session = GateSession(slam, gate_cfg, stats, mode="threshold")
+        session = GateSession(slam, gate_cfg, stats, mode="calibrate" if calibrate else "threshold")
     wall, reading = 0.0, 0.0
     for i in range(n):
         t0 = time.perf_counter()
@@ -223,6 +231,18 @@ def run_lio(
             "bias_anomalies": session.bias_anomalies,
             "policy_ms_median": float(np.median(policy.ms)) if policy.ms else None,
         }
+        if calibrate:
+            from adaptive_slam.lio.gate import calibrate_loop_threshold
+
+            u = np.array([c[0] for c in session.calibration])
+            v = np.array([c[1] for c in session.calibration], bool)
+            metrics["controller"]["calibration"] = {
+                "loop_threshold": calibrate_loop_threshold(u, v),
+                "attempts": len(u),
+                "accepted": int(v.sum()),
+                "u": u.tolist(),
+                "verified": v.astype(int).tolist(),
+            }
     return LioRun(slam, times, poses, ref, metrics)
 
 
@@ -326,6 +346,7 @@ def run_lio_command(
     controller: str | None = None,
     heads: str = "full",
     loop_threshold: float | None = None,
+    calibrate: bool = False,
 ) -> LioRun:
     """The command: the output location proven first, then :func:`run_lio`, then the set
     written and committed."""
@@ -340,6 +361,7 @@ def run_lio_command(
             controller=controller,
             heads=heads,
             loop_threshold=loop_threshold,
+            calibrate=calibrate,
         )
         with outputs.writing() as staging:
             write_outputs(run, staging)

@@ -348,7 +348,7 @@ def make_lio_gate_env(
     *,
     max_sweeps: int | None = 300,
     max_steps: int | None = None,
-    stats_sweeps: int | None = 300,
+    stats_sweeps: int | None = None,
     gate: Mapping[str, Any] | None = None,
     lio: Mapping[str, Any] | None = None,
     seed: int = 0,
@@ -358,7 +358,8 @@ def make_lio_gate_env(
     overriding fields of :class:`~adaptive_slam.lio.gate.GateConfig` and
     :class:`~adaptive_slam.lio.slam.LioConfig`. The fixed standardisation statistics are read
     from ``stats_path`` when that file exists, else computed over the first ``stats_sweeps``
-    sweeps of every drive with H deciding and written there (``None``: not written)."""
+    sweeps of every drive (``None``: all, so that the revisits' loop cues are in) with H
+    deciding and written there (``stats_path`` ``None``: not written)."""
     if reward is not None and not isinstance(reward, KeyframeRewardConfig):
         raise ConfigError(
             f"env.reward: the LIO gate env takes a KeyframeRewardConfig (reward=lio_gate), "

@@ -139,7 +139,7 @@ _SMOOTHED = tuple(range(_C["smoothed_acc_x"], _C["smoothed_gyro_z"] + 1))
 _BACKEND = tuple(range(_C["backend_acc_x"], _C["backend_gyro_z"] + 1))
 
 PointKind = Literal["keyframe", "loop_direct", "loop_retrieval"]
-GateMode = Literal["sample", "threshold", "heuristic"]
+GateMode = Literal["sample", "threshold", "calibrate", "heuristic"]
 
 
 @dataclass(frozen=True)
@@ -340,9 +340,10 @@ class GateSession:
     """The controller's side of one LIO run (see the module docstring). ``sweep(scan)`` is a
     generator of :class:`DecisionPoint` that is sent a :class:`GateAction` for each and returns
     the sweep's pose; :meth:`step` drives it with a ``policy`` callable. ``mode``: "sample"
-    (training), "threshold" (deployment: 0.85 and τ), "heuristic" (H alone: every point is
-    shown, none is live — for the statistics). After each send, :attr:`last_loop` holds the
-    verification's outcome of a triggered point (``None`` otherwise)."""
+    (training), "threshold" (deployment: 0.85 and τ), "calibrate" (as "threshold", but every
+    loop candidate's best stream is verified whatever its confidence, and each (max u,
+    accepted) pair goes to :attr:`calibration` — :func:`calibrate_loop_threshold` turns them into
+    τ), "heuristic" (H alone: every point is shown, none is live — for the statistics)."""
 
     def __init__(
         self,
@@ -365,7 +366,8 @@ class GateSession:
         self._osys_sum = np.zeros(5)
         self._osys_n = 0
         self._last_frame: dict[str, float] = {}
-        self.last_loop: dict[str, Any] | None = None
+        self.calibration: list[tuple[float, bool]] = []
+        self._calibrating: float | None = None
         self.counts = {"keyframe_points": 0, "keyframe_live": 0, "loop_points": 0, "forced": 0}
 
     # ----------------------------------------------------------------------------- driving
@@ -393,6 +395,11 @@ class GateSession:
                 request = inner.send(answer)
         except StopIteration as done:
             pose: FloatArray = done.value
+            if self._calibrating is not None:  # the verification ran by now
+                outcome = self.loop_outcome()
+                if outcome is not None:
+                    self.calibration.append((self._calibrating, outcome["accepted"]))
+                self._calibrating = None
             return pose
 
     # ---------------------------------------------------------------------------- keyframes
@@ -433,7 +440,7 @@ class GateSession:
         action = yield point
         if self.cfg.bias_head and action.bias is not None:
             self.update_bias(np.asarray(action.bias, float), scan.stamp)
-        if live and self.mode == "threshold":
+        if live and self.mode in ("threshold", "calibrate"):
             keep = action.p_keyframe > self.cfg.keyframe_threshold
         elif live:
             keep = bool(action.keep)
@@ -474,7 +481,6 @@ class GateSession:
     def _loop(self, request: DecisionRequest) -> Generator[DecisionPoint, GateAction, LoopChoice]:
         c = request.candidate
         assert isinstance(c, LoopCandidate)
-        self.last_loop = None
         streams = self._streams(c)
         h_choice = self.heuristic.attempt_loop(c)
         over = self.slam.graph.last_update_ms > self.cfg.budget_ms
@@ -500,6 +506,8 @@ class GateSession:
         choice = best[1]
         if self.mode == "threshold" and best[0] < self.cfg.loop_threshold:
             choice = "none"
+        if self.mode == "calibrate":
+            self._calibrating = best[0]
         self.slam.log.record(
             request,
             choice,
@@ -706,9 +714,9 @@ def collect_statistics(
     ctx = np.array(contexts)
     stats = ObservationStats(
         token_mean=tok.mean(0),
-        token_std=np.maximum(tok.std(0), 1e-6),
+        token_std=_spread(tok),
         context_mean=ctx.mean(0),
-        context_std=np.maximum(ctx.std(0), 1e-6),
+        context_std=_spread(ctx),
         bias_std=(
             np.maximum(np.array(biases).std(0), np.array([0.01] * 3 + [5e-4] * 3))
             if len(biases) > 1
@@ -726,6 +734,13 @@ def collect_statistics(
     sq_on = float((on**2) @ weights)
     stats.reward_loop = _mix(mean_on, sq_on, loop_reward(False, False))
     return stats
+
+
+def _spread(values: FloatArray) -> FloatArray:
+    """Per-column standard deviation; 1 where a column never varied in the training data (an
+    entry the heuristic runs never filled, e.g. the smoothed bias: it is then shown as is)."""
+    std = values.std(0)
+    return np.where(std > 1e-9, std, 1.0)
 
 
 def _unstandardised_tokens(session: GateSession, point: DecisionPoint) -> list[FloatArray]:
