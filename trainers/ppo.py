@@ -126,6 +126,9 @@ class PpoConfig:
     MSE of the encoder's IMU-bias readout against a ``"bias_target"`` entry of the env; it must stay
     0 on the 2D SLAM, whose motion tokens stand in for IMU samples and carry no bias to supervise
     (the paper's bias head is trained by its own IMU loss). ``num_threads``: as ``SacConfig``.
+    ``imu_attends_context``: the encoder's IMU tokens also see the context token (the paper's
+    "the two kinds attend to each other"; ``SharedTemporalEncoder``), so that the bias readout
+    at the last IMU token reads the current context; off by default (the 2D runs' setting).
     """
 
     gamma: float = 0.99
@@ -146,6 +149,7 @@ class PpoConfig:
     device: str = "cpu"
     num_threads: int = 1
     bias_loss_coef: float = 0.0
+    imu_attends_context: bool = False
 
     def __post_init__(self) -> None:
         check_domains(self, "ppo")
@@ -203,7 +207,11 @@ class PpoTrainer(TrainerScaffold):
         imu_dim = int(env.observation_spec["imu"].shape[-1])
         context_dim = int(env.observation_spec["context"].shape[-1])
         self.encoder = SharedTemporalEncoder(
-            imu_dim, context_dim, d_model=config.d_model, n_heads=config.n_heads
+            imu_dim,
+            context_dim,
+            d_model=config.d_model,
+            n_heads=config.n_heads,
+            imu_attends_context=config.imu_attends_context,
         )
         policy_dim = self.encoder.policy_readout.out_features
         self.heads: BernoulliHeads | GaussianHead
@@ -547,6 +555,7 @@ class PpoTrainer(TrainerScaffold):
             "context_dim": self._context_dim,
             "d_model": self.config.d_model,
             "n_heads": self.config.n_heads,
+            "imu_attends_context": self.config.imu_attends_context,
         }
 
     def state_dict(self) -> dict[str, Any]:

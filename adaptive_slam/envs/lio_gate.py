@@ -33,7 +33,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from adaptive_slam.config_build import at_least, build_dataclass, domains
+from adaptive_slam.config_build import NON_NEGATIVE, at_least, build_dataclass, domains
 from adaptive_slam.envs.keyframe_gate import KeyframeRewardConfig
 from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError, InputFormatError
@@ -155,12 +155,14 @@ class LioGateEnv(EnvBase):
         lio: LioConfig = LioConfig(),
         gate: GateConfig = GateConfig(),
         reward: KeyframeRewardConfig = LIO_REWARD,
-        max_sweeps: int | None = 300,
+        max_sweeps: int | None = 700,
         max_steps: int | None = None,
+        accuracy_weight: float = 0.0,
         device: torch.device | str = "cpu",
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([]))
         self.max_steps = max_steps
+        self.accuracy_weight = float(accuracy_weight)
         if not sources:
             raise ConfigError("LioGateEnv needs at least one drive")
         self.sources = list(sources)
@@ -211,13 +213,15 @@ class LioGateEnv(EnvBase):
             start = int(np.random.default_rng(e).integers(0, n - self.max_sweeps + 1))
         self._source, self._name = src, name
         self._next = start
+        self._first_sweep = start
         self._end = n if self.max_sweeps is None else min(n, start + self.max_sweeps)
         self.session = GateSession(
             LioSlam(src.imu, self.lio), self.gate, self.stats, mode="sample"
         )
         self._gen = None
         self._steps = 0
-        self._point = self._advance()
+        self._drift = 0.0
+        self._point = self._note_point(self._advance())
         if self._point is None:
             raise ConfigError(f"drive {name}: no decision point in sweeps {start}..{self._end}")
         self.last_info = {"drive": name, "start_sweep": start}
@@ -241,6 +245,25 @@ class LioGateEnv(EnvBase):
                 self._gen = None
         return None
 
+    _first_sweep = 0
+
+    def _drift_increment(self) -> float:
+        """Growth of the position error of the sweep being decided since the last keyframe
+        point [m], against the ground truth with the episode's first sweep aligned (training
+        only: the observation never holds it)."""
+        assert self.session is not None
+        truth = getattr(self._source, "groundtruth", None)
+        slam = self.session.slam
+        if truth is None or slam.pose is None:
+            return 0.0
+        from adaptive_slam.geometry import se3
+
+        i = self._next - 1
+        align = np.asarray(truth[self._first_sweep]) @ se3.inverse(slam.kf_poses[0])
+        err = float(np.linalg.norm((align @ slam.pose)[:3, 3] - np.asarray(truth[i])[:3, 3]))
+        grown, self._drift = err - self._drift, err
+        return grown
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         point = self._point
         if point is None:
@@ -253,14 +276,22 @@ class LioGateEnv(EnvBase):
             trigger=trigger,
             bias=None if bias is None else bias.detach().cpu().reshape(-1).double().numpy(),
         )
-        nxt = self._advance(action)
+        drift = self._drift_at_point  # of this point; _note_point sets the next one's
+        nxt = self._note_point(self._advance(action))
         assert self.session is not None
         r_kf = r_lc = 0.0
         cfg, stats, clip = self.reward_config, self.stats, self.reward_config.r_max
         verified = None
+        if point.kind == "keyframe" and self.accuracy_weight > 0:
+            # our addition (off by default, the paper's reward alone): the drift the sweep
+            # added, on every keyframe point, so that the value function carries it back to the
+            # decisions that caused it
+            r_kf = -self.accuracy_weight * drift
         if point.live and point.kind == "keyframe":
             raw = cfg.keyframe_reward(keep, point.motion_m, point.motion_rad, point.quality)
-            r_kf = _standardise(raw, stats.reward_keyframe, clip)
+            r_kf += _standardise(raw, stats.reward_keyframe, clip)
+        if clip is not None:
+            r_kf = float(np.clip(r_kf, -clip, clip))
         elif point.live:
             outcome = self.session.loop_outcome() if trigger else None
             verified = bool(outcome and outcome["accepted"])
@@ -294,6 +325,15 @@ class LioGateEnv(EnvBase):
                 point, r_kf, r_lc, done=True, with_reward=True, truncated=truncated
             )
         return self._output(nxt, r_kf, r_lc, done=False, with_reward=True)
+
+    def _note_point(self, point: DecisionPoint | None) -> DecisionPoint | None:
+        # the drift of a keyframe point's sweep, measured when the point is produced (the pose
+        # is the registered one the decision is about)
+        if point is not None and point.kind == "keyframe" and self.accuracy_weight > 0:
+            self._drift_at_point = self._drift_increment()
+        return point
+
+    _drift_at_point = 0.0
 
     def _output(
         self,
@@ -340,15 +380,18 @@ def _standardise(raw: float, mean_std: tuple[float, float], clip: float | None) 
 
 
 @env_traits("imu", "imu_mask", "context", "action_mask", "bias_target", action=ActionKind.binary)
-@domains(max_sweeps=at_least(1), stats_sweeps=at_least(1), max_steps=at_least(1))
+@domains(
+    max_sweeps=at_least(1), stats_sweeps=at_least(1), max_steps=at_least(1), accuracy_weight=NON_NEGATIVE
+)
 def make_lio_gate_env(
     drives: Sequence[str] = ("outputs/train_drives/04s1",),
     stats_path: str | None = None,
     reward: KeyframeRewardConfig | None = None,
     *,
-    max_sweeps: int | None = 300,
+    max_sweeps: int | None = 700,
     max_steps: int | None = None,
     stats_sweeps: int | None = None,
+    accuracy_weight: float = 0.0,
     gate: Mapping[str, Any] | None = None,
     lio: Mapping[str, Any] | None = None,
     seed: int = 0,
@@ -359,7 +402,10 @@ def make_lio_gate_env(
     :class:`~adaptive_slam.lio.slam.LioConfig`. The fixed standardisation statistics are read
     from ``stats_path`` when that file exists, else computed over the first ``stats_sweeps``
     sweeps of every drive (``None``: all, so that the revisits' loop cues are in) with H
-    deciding and written there (``stats_path`` ``None``: not written)."""
+    deciding and written there (``stats_path`` ``None``: not written). ``accuracy_weight``
+    (per metre; 0, the default, is the paper's reward alone): our addition to r^kf, the growth
+    of the sweep's position error against the simulator's ground truth at every keyframe point
+    (training only), so that the keyframe head sees what its decisions do to the drift."""
     if reward is not None and not isinstance(reward, KeyframeRewardConfig):
         raise ConfigError(
             f"env.reward: the LIO gate env takes a KeyframeRewardConfig (reward=lio_gate), "
@@ -385,6 +431,7 @@ def make_lio_gate_env(
         reward=reward_cfg,
         max_sweeps=max_sweeps,
         max_steps=max_steps,
+        accuracy_weight=accuracy_weight,
         device=device,
     )
     env.set_seed(seed)
@@ -444,6 +491,7 @@ class LearnedGate:
             int(spec["context_dim"]),
             d_model=int(spec["d_model"]),
             n_heads=int(spec["n_heads"]),
+            imu_attends_context=bool(spec.get("imu_attends_context", False)),
         )
         encoder.load_state_dict(state["encoder"])
         heads = BernoulliHeads(encoder.policy_readout.out_features)

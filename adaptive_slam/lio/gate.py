@@ -90,6 +90,17 @@ CONTEXT_FIELDS: tuple[str, ...] = (
     "iterations",
     "speed_mps",
     "time_since_keyframe_s",
+    # the sweep against the IMU over it (ours; the paper's "stability cues from sequential
+    # odometry"): the mean measured turn rate less the LiDAR odometry's over the sweep, and the
+    # mean specific force less the one the odometry's acceleration and gravity imply (both in
+    # the sensor frame) — what a bias leaves behind
+    "sweep_cues_present",
+    "gyro_residual_x",
+    "gyro_residual_y",
+    "gyro_residual_z",
+    "acc_residual_x",
+    "acc_residual_y",
+    "acc_residual_z",
     "heuristic",  # H's answer: keep (keyframe point) / would attempt this stream (loop point)
     # o_sys
     "n_keyframes",
@@ -137,6 +148,14 @@ _RAW = tuple(
 _LOOP_CUES = tuple(range(_C["candidate_distance_m"], _C["loop_success_ratio"] + 1))
 _SMOOTHED = tuple(range(_C["smoothed_acc_x"], _C["smoothed_gyro_z"] + 1))
 _BACKEND = tuple(range(_C["backend_acc_x"], _C["backend_gyro_z"] + 1))
+_SWEEP = tuple(range(_C["gyro_residual_x"], _C["acc_residual_z"] + 1))
+#: the groups that can be absent: (presence flag, entries)
+_GROUPS = (
+    ("loop_cues_present", _LOOP_CUES),
+    ("smoothed_bias_present", _SMOOTHED),
+    ("backend_bias_present", _BACKEND),
+    ("sweep_cues_present", _SWEEP),
+)
 
 PointKind = Literal["keyframe", "loop_direct", "loop_retrieval"]
 GateMode = Literal["sample", "threshold", "calibrate", "heuristic"]
@@ -229,11 +248,7 @@ class ObservationStats:
         """The standardised, clipped context; flags stay raw, absent groups zero."""
         out = np.clip((raw - self.context_mean) / self.context_std, -clip, clip)
         out[list(_RAW)] = raw[list(_RAW)]
-        for flag, group in (
-            ("loop_cues_present", _LOOP_CUES),
-            ("smoothed_bias_present", _SMOOTHED),
-            ("backend_bias_present", _BACKEND),
-        ):
+        for flag, group in _GROUPS:
             if raw[_C[flag]] < 0.5:
                 out[list(group)] = 0.0
         return out
@@ -363,6 +378,7 @@ class GateSession:
         self.bias_updates = 0
         self.bias_history: list[tuple[float, FloatArray]] = []  # (stamp, b̃) after each update
         self._imu_end = -np.inf  # the last IMU sample time already given to the encoder
+        self._poses = []  # the last three sweeps' (stamp, pose), for the sweep cues
         self._osys_sum = np.zeros(5)
         self._osys_n = 0
         self._last_frame: dict[str, float] = {}
@@ -429,6 +445,7 @@ class GateSession:
             "speed": c.speed_mps,
             "since": c.time_since_keyframe_s,
         }
+        self._last_frame["sweep"] = self._sweep_cues(c.stamp)
         self._osys(c.n_keyframes, c.n_factors, c.last_optimisation_ms, c.loop_attempts)
         span = float(np.max(scan.times)) if scan.times is not None and len(scan) else 0.1
         tokens = self._imu_tokens(scan.stamp + span)
@@ -557,6 +574,30 @@ class GateSession:
             )
 
     # ------------------------------------------------------------------------- observation
+    def _sweep_cues(self, stamp: float) -> FloatArray | None:
+        """[gyro residual (3), acc residual (3)] of the sweep at ``stamp`` (see
+        :data:`CONTEXT_FIELDS`), ``None`` until three sweeps are known or without an IMU."""
+        slam, imu = self.slam, self.slam.imu
+        self._poses.append((stamp, np.array(slam.pose)))
+        self._poses = self._poses[-3:]
+        if imu is None or len(self._poses) < 3:
+            return None
+        (t0, p0), (t1, p1), (t2, p2) = self._poses
+        dt1, dt2 = t1 - t0, t2 - t1
+        sel = (imu.times > t1) & (imu.times <= t2)
+        if dt1 <= 0 or dt2 <= 0 or not sel.any():
+            return None
+        gyro = imu.gyro[sel].mean(0) - _rotvec(se3.between(p1, p2)) / dt2
+        accel = ((p2[:3, 3] - p1[:3, 3]) / dt2 - (p1[:3, 3] - p0[:3, 3]) / dt1) / (
+            0.5 * (dt1 + dt2)
+        )
+        gravity = np.array([0.0, 0.0, -9.81])
+        mid = p1[:3, :3]  # the attitude over the sweep (t1 .. t2)
+        acc = imu.acc[sel].mean(0) - mid.T @ (accel - gravity)
+        return np.concatenate([gyro, acc])
+
+    _poses: list[tuple[float, FloatArray]] = []
+
     def _osys(self, n_kf: int, n_factors: int, opt_ms: float, attempts: int) -> None:
         fitness = self._last_frame.get("fitness", 0.0)
         self._osys_now = np.array([n_kf, n_factors, opt_ms, fitness, attempts], float)
@@ -592,6 +633,9 @@ class GateSession:
             ctx[_C["iterations"]] = f["iterations"]
             ctx[_C["speed_mps"]] = f["speed"]
             ctx[_C["time_since_keyframe_s"]] = f["since"]
+            if f.get("sweep") is not None:
+                ctx[_C["sweep_cues_present"]] = 1.0
+                ctx[_SWEEP[0] : _SWEEP[-1] + 1] = f["sweep"]
         ctx[_C["heuristic"]] = float(h)
         ctx[_C["n_keyframes"] : _C["loop_attempts"] + 1] = self._osys_now
         if self._osys_n:
@@ -724,6 +768,16 @@ def collect_statistics(
         ),
         sources=names,
     )
+    # a group that can be absent is standardised over the points where it is present (else the
+    # zeros of the absent points would squeeze it)
+    for flag, group in _GROUPS:
+        present = ctx[:, _C[flag]] > 0.5
+        cols = list(group)
+        if present.sum() > 1:
+            stats.context_mean[cols] = ctx[present][:, cols].mean(0)
+            stats.context_std[cols] = _spread(ctx[present][:, cols])
+        else:
+            stats.context_mean[cols], stats.context_std[cols] = 0.0, 1.0
     for i in _RAW:
         stats.context_mean[i], stats.context_std[i] = 0.0, 1.0
     stats.reward_keyframe = _half_stats(np.array(gains), keyframe_reward(False, 0, 0, 0))

@@ -14,5 +14,6 @@ defaults:
 controller:
   algorithm:
     bias_loss_coef: 0.5
+    imu_attends_context: true    # the paper's encoder: IMU and context tokens see each other
 trainer:
   total_frames: 8192
