@@ -416,6 +416,27 @@ def test_env_masks_forced_points_and_supervises_the_bias(tiny_drive: Path) -> No
     assert np.allclose(targets[0].numpy(), truth, atol=1e-5)
     assert env.session.counts["keyframe_points"] == len(seq) - 1
 
+    # the accuracy term (ours, off by default): every keyframe point, forced or not, gets
+    # minus the growth of the sweep's position error; summed over the episode, minus its last
+    # error (the increments telescope)
+    env = LioGateEnv(sources, stats, gate=gate, max_sweeps=None, accuracy_weight=1.0)
+    td = env.reset()
+    forced_total = live_total = 0.0
+    while True:
+        td["keyframe"] = torch.tensor([0.0])
+        td["loop"] = torch.tensor([0.0])
+        out = env.step(td)
+        r = float(out["next", "reward_keyframe"])
+        if bool(td["action_mask"][0]):
+            live_total += r + mean / std  # less the paper's part of a live skip
+        else:
+            forced_total += r
+        if bool(out["next", "done"]):
+            break
+        td = out["next"]
+    assert forced_total != 0.0
+    assert np.isclose(forced_total + live_total, -env._drift, atol=1e-4)
+
 
 def test_lio_command_with_a_trained_controller(tiny_drive: Path, tmp_path: Path, capsys: Any) -> None:
     """``train experiment=multitask_lio debug=smoke`` writes a checkpoint that ``lio

@@ -177,7 +177,10 @@ class GateConfig:
     up to which the retrieval stream offers its match. ``budget_ms``: above this last graph
     optimisation time the heuristic decides (masked). ``smoothing`` α, ``bias_jump`` the
     anomaly hold (acc, gyro per axis), ``bias_clip`` the magnitude clip, ``bias_prior_sigmas``
-    the injected prior's sigmas (the IMU's turn-on bias spreads), ``inject_bias``. ``t_max`` IMU
+    the injected prior's sigmas (the IMU's turn-on bias spreads), ``inject_bias``,
+    ``bias_prior_at`` where (``LioSlam.bias_prior_at``: "window", the first node of each IMU
+    graph window — one prior per segment the back-end re-anchors —, or "node", every sweep's
+    node: measured to pin the bias to the head's lagging estimate, BENCHMARKS §13). ``t_max`` IMU
     tokens (a 0.1 s sweep at 100 Hz holds 10). ``clip``: the observations' symmetric clip (in
     standard deviations)."""
 
@@ -195,6 +198,7 @@ class GateConfig:
     bias_clip: tuple[float, float] = (0.1, 5e-3)
     bias_prior_sigmas: tuple[float, float] = (0.02, 1e-3)
     inject_bias: bool = True
+    bias_prior_at: str = "window"
     t_max: int = 16
     clip: float = 5.0
 
@@ -213,6 +217,8 @@ class GateConfig:
                 raise ConfigError(f"gate.{key}={value!r}: must be two positive numbers")
         if int(self.t_max) < 1:
             raise ConfigError(f"gate.t_max={self.t_max!r}: must be >= 1")
+        if self.bias_prior_at not in ("window", "node"):
+            raise ConfigError(f"gate.bias_prior_at={self.bias_prior_at!r}: use window or node")
 
     def heuristic(self) -> HeuristicDecisions:
         """H of the controlled back-end (see the class docstring)."""
@@ -373,6 +379,7 @@ class GateSession:
         self.mode = mode
         self.heuristic = config.heuristic()
         slam.hooks = self.heuristic  # the loop search's time gap is H's
+        slam.bias_prior_at = config.bias_prior_at
         self.smoothed: FloatArray | None = None
         self.bias_anomalies = 0
         self.bias_updates = 0

@@ -129,10 +129,12 @@ class KeyframeGraph:
         state: KeyframeState,
         velocity_noise: gtsam.noiseModel.Base | None = None,
         bias_noise: gtsam.noiseModel.Base | None = None,
+        bias_prior: BiasPrior | None = None,
     ) -> None:
         """Keyframe 0 with priors on its pose, velocity and bias (the velocity and bias priors'
         noise: ``velocity_noise`` / ``bias_noise`` when given, e.g. the marginals of a previous
-        window's last keyframe; the constructor's otherwise)."""
+        window's last keyframe; the constructor's otherwise), and ``bias_prior`` (a learned
+        estimate) as a second prior on its bias."""
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         pose = gtsam.Pose3(state.pose)
         graph.add(gtsam.PriorFactorPose3(X(0), pose, self.prior_pose))
@@ -142,6 +144,8 @@ class KeyframeGraph:
             b_noise = self.prior_bias if bias_noise is None else bias_noise
             graph.add(gtsam.PriorFactorVector(V(0), state.velocity, v_noise))
             graph.add(gtsam.PriorFactorConstantBias(B(0), state.bias(), b_noise))
+            if bias_prior is not None:
+                graph.add(bias_prior.factor(B(0)))
             values.insert(V(0), np.asarray(state.velocity, float))
             values.insert(B(0), state.bias())
         self._update(graph, values, 1)

@@ -316,10 +316,14 @@ class LioSlam:
         self.imu_stamp = -np.inf
         self._imu_correction: FloatArray | None = None
         self.kf_imu: dict[float, KeyframeState] = {}
-        #: a bias estimate to put on the next IMU states as a prior factor (the multitask
-        #: controller's IMU head; ``None``: none): every node of the separate IMU graph, every
-        #: keyframe of the joint one, until changed
+        #: a bias estimate to put on IMU states as a prior factor (the multitask controller's
+        #: IMU head; ``None``: none), until changed: ``bias_prior_at`` "window" — on the first
+        #: node of each new window of the separate IMU graph (every ``imu_window`` nodes and
+        #: after a loop, next to the carried marginal), each keyframe of the joint graph —, or
+        #: "node": on every node of the separate graph (BENCHMARKS §13: a prior at every sweep
+        #: pins the bias to the head's lagging estimate)
         self.bias_prior: BiasPrior | None = None
+        self.bias_prior_at = "window"
         self.local_map = LocalMap(
             config.local_map_keyframes,
             config.map_voxel_m,
@@ -516,7 +520,10 @@ class LioSlam:
         guess = KeyframeState(
             pose, np.asarray(nav.velocity()), self.imu_state.acc_bias, self.imu_state.gyro_bias
         )
-        n = self.imu_graph.add_anchored(guess, self.correction_noise, pim, self.bias_prior)
+        every = self.bias_prior_at == "node"
+        n = self.imu_graph.add_anchored(
+            guess, self.correction_noise, pim, self.bias_prior if every else None
+        )
         self.imu_state, self.imu_stamp = self.imu_graph.state(n), stamp
         if self.kf_stamp and stamp == self.kf_stamp[-1]:
             self.kf_imu[stamp] = self.imu_state
@@ -536,7 +543,8 @@ class LioSlam:
             )
             rot, trans = self.cfg.correction_sigmas
             self.imu_graph = self._new_imu_graph(rot, rot, trans)
-            self.imu_graph.add_first(first, v_noise, b_noise)
+            prior = self.bias_prior if self.bias_prior_at == "window" else None
+            self.imu_graph.add_first(first, v_noise, b_noise, prior)
             self.imu_state, self._imu_correction = self.imu_graph.state(0), None
         self._imu_node(stamp, pose)
 
