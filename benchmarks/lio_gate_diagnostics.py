@@ -8,7 +8,10 @@ bound what each head could achieve (no network involved):
 * ``every=K``: a keyframe every K-th sweep whatever the motion — the densest / regular extreme;
 * ``oracle-bias``: the simulator's *true* IMU biases injected as the prior factor at every
   sweep (sigmas as deployed) — the best the IMU head could do;
-* ``oracle-bias-tight``: the same with sigmas / 10.
+* ``oracle-bias-tight``: the same with sigmas / 10;
+* ``null-prior`` / ``null-prior-window``: a prior without information (zero bias, sigmas 10 m/s²
+  and 1 rad/s) at every sweep / each IMU window's start — a numerically tiny change of the
+  graph, which measures how much ATE moves for no reason (the run-to-run scale of a comparison).
 
 Prints one JSON line per variant: ATE_T / ATE_R (evo, SE(3) Umeyama), keyframes, the
 back-end's bias RMSE against the truth, scans/s.
@@ -62,6 +65,20 @@ def run_variant(seq: Any, n: int, variant: str) -> dict[str, Any]:
         session.heuristic = _EveryK(k)
         slam.hooks = session.heuristic
         policy = lambda point: GateAction(p_keyframe=0.0)  # noqa: E731
+    elif variant in ("null-prior", "null-prior-window"):
+        # a prior that carries no information (zero bias, sigmas 10 m/s², 1 rad/s): what a
+        # numerically tiny perturbation of the graph does to ATE
+        gate = GateConfig(
+            keyframe_head=False,
+            loop_head=False,
+            smoothing=0.0,
+            bias_prior_sigmas=(10.0, 1.0),
+            bias_jump=(1e3, 1e3),
+            bias_clip=(1e3, 1e3),
+            bias_prior_at="window" if variant.endswith("window") else "node",
+        )
+        session = GateSession(slam, gate, stats)
+        policy = lambda point: GateAction(bias=np.zeros(6))  # noqa: E731
     elif variant.startswith("oracle-bias"):
         tight = variant.endswith("tight")
         gate = GateConfig(keyframe_head=False, loop_head=False, smoothing=0.0)

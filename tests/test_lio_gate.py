@@ -469,3 +469,46 @@ def test_lio_command_with_a_trained_controller(tiny_drive: Path, tmp_path: Path,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(tmp_path) in err[0]
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_point_rewards_per_branch() -> None:
+    """r^lc on a live loop point (V from the verification), r^kf on a live keyframe point, zero
+    on a forced one; standardised with the statistics and clipped."""
+    from adaptive_slam.envs.lio_gate import LIO_REWARD, point_rewards
+    from adaptive_slam.lio.gate import DecisionPoint
+
+    stats = ObservationStats.identity()
+    stats.reward_keyframe, stats.reward_loop = (0.1, 0.5), (0.2, 0.4)
+
+    def point(kind: str, live: bool) -> DecisionPoint:
+        return DecisionPoint(
+            kind=kind,  # type: ignore[arg-type]
+            live=live,
+            heuristic=False,
+            reason="" if live else "heuristic",
+            imu=np.zeros((16, 7), np.float32),
+            imu_mask=np.zeros(16, bool),
+            context=np.zeros(len(CONTEXT_FIELDS), np.float32),
+            raw_context=np.zeros(len(CONTEXT_FIELDS)),
+            motion_m=1.5,
+            motion_rad=0.0,
+            quality=0.9,
+            stamp=0.0,
+        )
+
+    r = LIO_REWARD
+    kf, lc, v = point_rewards(point("keyframe", True), True, False, None, 0.0, r, stats)
+    assert np.isclose(kf, (1.5 + 0.45 - 1.45 - 0.1) / 0.5) and lc == 0.0 and v is None
+    passed = {"accepted": True, "fitness_m2": 0.1}
+    kf, lc, v = point_rewards(point("loop_direct", True), False, True, passed, 0.0, r, stats)
+    assert kf == 0.0 and np.isclose(lc, (1.0 - 0.2 - 0.2) / 0.4) and v is True
+    failed = {"accepted": False, "fitness_m2": 1.0}
+    _, lc, v = point_rewards(point("loop_retrieval", True), False, True, failed, 0.0, r, stats)
+    assert np.isclose(lc, (-0.2 - 0.2) / 0.4) and v is False
+    _, lc, _ = point_rewards(point("loop_direct", True), False, False, None, 0.0, r, stats)
+    assert np.isclose(lc, -0.2 / 0.4)  # no trigger: a^lc = 0, only the standardisation's offset
+    assert point_rewards(point("keyframe", False), True, False, None, 0.0, r, stats)[:2] == (0, 0)
+    kf, _, _ = point_rewards(point("keyframe", False), False, False, None, 0.01, r, stats, 100.0)
+    assert np.isclose(kf, -1.0)  # the drift term reaches forced points too
+    kf, _, _ = point_rewards(point("keyframe", False), False, False, None, 1.0, r, stats, 100.0)
+    assert kf == -5.0  # clipped at r_max

@@ -279,24 +279,17 @@ class LioGateEnv(EnvBase):
         drift = self._drift_at_point  # of this point; _note_point sets the next one's
         nxt = self._note_point(self._advance(action))
         assert self.session is not None
-        r_kf = r_lc = 0.0
-        cfg, stats, clip = self.reward_config, self.stats, self.reward_config.r_max
-        verified = None
-        if point.kind == "keyframe" and self.accuracy_weight > 0:
-            # our addition (off by default, the paper's reward alone): the drift the sweep
-            # added, on every keyframe point, so that the value function carries it back to the
-            # decisions that caused it
-            r_kf = -self.accuracy_weight * drift
-        if point.live and point.kind == "keyframe":
-            raw = cfg.keyframe_reward(keep, point.motion_m, point.motion_rad, point.quality)
-            r_kf += _standardise(raw, stats.reward_keyframe, clip)
-        if clip is not None:
-            r_kf = float(np.clip(r_kf, -clip, clip))
-        elif point.live:
-            outcome = self.session.loop_outcome() if trigger else None
-            verified = bool(outcome and outcome["accepted"])
-            raw = cfg.loop_reward(trigger and outcome is not None, verified)
-            r_lc = _standardise(raw, stats.reward_loop, clip)
+        outcome = self.session.loop_outcome() if point.kind != "keyframe" and trigger else None
+        r_kf, r_lc, verified = point_rewards(
+            point,
+            keep,
+            trigger,
+            outcome,
+            drift,
+            self.reward_config,
+            self.stats,
+            self.accuracy_weight,
+        )
         slam = self.session.slam
         self.last_info = {
             "drive": self._name,
@@ -372,6 +365,42 @@ class LioGateEnv(EnvBase):
     def record(self) -> dict[str, Any]:
         """What a checkpoint keeps for deployment (:func:`gate_record`)."""
         return gate_record(self)
+
+
+def point_rewards(
+    point: DecisionPoint,
+    keep: bool,
+    trigger: bool,
+    outcome: Mapping[str, Any] | None,
+    drift_m: float,
+    reward: KeyframeRewardConfig,
+    stats: ObservationStats,
+    accuracy_weight: float = 0.0,
+) -> tuple[float, float, bool | None]:
+    """(r^kf, r^lc, V) of one point's step: on a live keyframe point the paper's r^kf for the
+    action ``keep``, standardised; on a live loop point r^lc for ``trigger`` and the
+    verification's ``outcome`` (``None``: none ran), standardised; zero on a forced point; with
+    ``accuracy_weight`` every keyframe point's r^kf also gets −weight · ``drift_m`` (ours). Both
+    clipped to ±``reward.r_max``."""
+    clip = reward.r_max
+    r_kf = r_lc = 0.0
+    verified = None
+    if point.kind == "keyframe":
+        if accuracy_weight > 0:
+            # our addition (off by default, the paper's reward alone): the drift the sweep
+            # added, on every keyframe point, so that the value function carries it back to
+            # the decisions that caused it
+            r_kf = -accuracy_weight * drift_m
+        if point.live:
+            raw = reward.keyframe_reward(keep, point.motion_m, point.motion_rad, point.quality)
+            r_kf += _standardise(raw, stats.reward_keyframe, None)
+    elif point.live:
+        verified = bool(outcome is not None and outcome["accepted"])
+        raw = reward.loop_reward(trigger and outcome is not None, verified)
+        r_lc = _standardise(raw, stats.reward_loop, None)
+    if clip is not None:
+        r_kf, r_lc = float(np.clip(r_kf, -clip, clip)), float(np.clip(r_lc, -clip, clip))
+    return r_kf, r_lc, verified
 
 
 def _standardise(raw: float, mean_std: tuple[float, float], clip: float | None) -> float:
