@@ -35,7 +35,13 @@ from adaptive_slam.apps.lio_run import bias_errors
 from adaptive_slam.datasets.lio_sequence import read_lio_sequence
 from adaptive_slam.errors import AdaptiveSlamError
 from adaptive_slam.lio.decisions import HeuristicDecisions
-from adaptive_slam.lio.gate import DecisionPoint, GateAction, GateConfig, GateSession, ObservationStats
+from adaptive_slam.lio.gate import (
+    DecisionPoint,
+    GateAction,
+    GateConfig,
+    GateSession,
+    ObservationStats,
+)
 from adaptive_slam.lio.slam import LioConfig, LioSlam
 from adaptive_slam.metrics.se3_errors import se3_errors
 
@@ -144,7 +150,10 @@ def main() -> int:
         return 2
     n = len(seq) if args.frames is None else min(args.frames, len(seq))
     for variant in args.variants:
-        print(json.dumps({"drive": args.data, "sweeps": n, **run_variant(seq, n, variant)}), flush=True)
+        print(
+            json.dumps({"drive": args.data, "sweeps": n, **run_variant(seq, n, variant)}),
+            flush=True,
+        )
     return 0
 
 

@@ -334,13 +334,7 @@ def ppo_gaussian_actor_tdmodule(
     encoder's outputs and next recurrent state as :func:`ppo_actor_tdmodule`. The default
     interaction is the deterministic action (the squashed location)."""
     head_module = TensorDictModule(head, in_keys=[out_keys[1]], out_keys=["loc", "scale"])
-    modules: list[TensorDictModule] = [encoder_tdmodule(encoder, in_keys, out_keys), head_module]
-    if mask_key is not None:
-        logits = [("params", names[0], "logits"), ("params", names[1], "logits")]
-        modules.append(
-            TensorDictModule(_MaskedLogits(), in_keys=[*logits, mask_key], out_keys=logits)
-        )
-    backbone = TensorDictSequential(*modules)
+    backbone = TensorDictSequential(encoder_tdmodule(encoder, in_keys, out_keys), head_module)
     return ProbabilisticActor(
         backbone,
         in_keys=["loc", "scale"],

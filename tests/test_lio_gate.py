@@ -286,11 +286,10 @@ def test_observation_standardisation_and_round_trip(tmp_path: Path) -> None:
 
 # --------------------------------------------------------------------- masked heads in PPO
 def test_masked_head_adds_nothing_to_the_ratio_or_the_gradients() -> None:
-    from tensordict import TensorDict
-    from tensordict.nn import set_composite_lp_aggregate
-
     from adaptive_slam.modules import BernoulliHeads, SharedTemporalEncoder, ppo_actor_tdmodule
     from adaptive_slam.modules.tdmodules import MASKED_LOGIT
+    from tensordict import TensorDict
+    from tensordict.nn import set_composite_lp_aggregate
 
     torch.manual_seed(0)
     enc = SharedTemporalEncoder(7, len(CONTEXT_FIELDS), d_model=8, n_heads=2)
@@ -322,7 +321,10 @@ def test_masked_head_adds_nothing_to_the_ratio_or_the_gradients() -> None:
         assert torch.all(live["params", "keyframe", "logits"] != MASKED_LOGIT)
         assert torch.all(live["params", "loop", "logits"] == MASKED_LOGIT)
         lp = live["action", "keyframe_log_prob"].sum()
-        assert any(g is not None and torch.any(g != 0) for g in torch.autograd.grad(lp, params, allow_unused=True))
+        assert any(
+            g is not None and torch.any(g != 0)
+            for g in torch.autograd.grad(lp, params, allow_unused=True)
+        )
 
 
 # ------------------------------------------------------------------ on a tiny simulated drive
@@ -438,7 +440,9 @@ def test_env_masks_forced_points_and_supervises_the_bias(tiny_drive: Path) -> No
     assert np.isclose(forced_total + live_total, -env._drift, atol=1e-4)
 
 
-def test_lio_command_with_a_trained_controller(tiny_drive: Path, tmp_path: Path, capsys: Any) -> None:
+def test_lio_command_with_a_trained_controller(
+    tiny_drive: Path, tmp_path: Path, capsys: Any
+) -> None:
     """``train experiment=multitask_lio debug=smoke`` writes a checkpoint that ``lio
     --controller`` deploys; ``--heads none`` is the heuristic back-end itself; the controller's
     flags without a controller, or a folder that is no checkpoint, exit 2 with one line."""
@@ -449,7 +453,10 @@ def test_lio_command_with_a_trained_controller(tiny_drive: Path, tmp_path: Path,
     ckpt = run / "checkpoints" / "last"
     base = ["lio", "--data", str(tiny_drive), "--frames", "20"]
     assert main([*base, "--out", str(tmp_path / "plain")]) == 0
-    assert main([*base, "--controller", str(ckpt), "--heads", "none", "--out", str(tmp_path / "none")]) == 0
+    assert (
+        main([*base, "--controller", str(ckpt), "--heads", "none", "--out", str(tmp_path / "none")])
+        == 0
+    )
     assert (tmp_path / "plain" / "trajectory.tum").read_text() == (
         tmp_path / "none" / "trajectory.tum"
     ).read_text()

@@ -282,6 +282,7 @@ def bias_errors(slam: LioSlam, imu: Any, session: Any) -> dict[str, Any]:
     """RMSE against the true biases of the back-end's estimate (its IMU state at each keyframe)
     and, with a controller, of the IMU head's smoothed estimate (after each update): acc m/s²,
     gyro rad/s."""
+
     def truth(stamps: FloatArray) -> FloatArray:
         i = np.clip(np.searchsorted(imu.times, stamps), 0, len(imu.times) - 1)
         return np.hstack([imu.acc_bias[i], imu.gyro_bias[i]])

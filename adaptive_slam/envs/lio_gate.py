@@ -21,7 +21,7 @@ LSTM state carried from point to point): p_kf, u_lc and b̂ in one forward pass.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -34,6 +34,7 @@ from torchrl.data import Binary, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from adaptive_slam.config_build import NON_NEGATIVE, at_least, build_dataclass, domains
+from adaptive_slam.datasets.pointcloud import PointCloudScan
 from adaptive_slam.envs.keyframe_gate import KeyframeRewardConfig
 from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError, InputFormatError
@@ -93,7 +94,8 @@ def load_sources(drives: Sequence[str]) -> list[tuple[str, LioSource]]:
             if not path.is_dir():
                 raise ConfigError(
                     f"env.drives: {spec}: no such drive folder (make one with adaptive-slam "
-                    f"simulate-drive --poses ../shared/data/kitti-poses/04.txt --seed 1 --out {spec})"
+                    "simulate-drive --poses ../shared/data/kitti-poses/04.txt --seed 1 "
+                    f"--out {spec})"
                 )
             seq = read_lio_sequence(path)
             if not getattr(seq, "biases_known", False):
@@ -123,7 +125,7 @@ def compute_statistics(
     of each source, H deciding."""
     by_name = dict(sources)
 
-    def runs():  # type: ignore[no-untyped-def]
+    def runs() -> Iterator[tuple[str, GateSession, Iterator[PointCloudScan]]]:
         for name, src in sources:
             session = GateSession(
                 LioSlam(src.imu, lio), statistics_config(gate), None, mode="heuristic"
@@ -152,8 +154,8 @@ class LioGateEnv(EnvBase):
         sources: Sequence[tuple[str, LioSource]],
         stats: ObservationStats,
         *,
-        lio: LioConfig = LioConfig(),
-        gate: GateConfig = GateConfig(),
+        lio: LioConfig | None = None,
+        gate: GateConfig | None = None,
         reward: KeyframeRewardConfig = LIO_REWARD,
         max_sweeps: int | None = 700,
         max_steps: int | None = None,
@@ -167,8 +169,8 @@ class LioGateEnv(EnvBase):
             raise ConfigError("LioGateEnv needs at least one drive")
         self.sources = list(sources)
         self.stats = stats
-        self.lio = lio
-        self.gate = gate
+        self.lio = lio or LioConfig()
+        self.gate = gate or GateConfig()
         self.reward_config = reward
         self.max_sweeps = max_sweeps
         self.last_info: dict[str, Any] = {}
@@ -215,9 +217,7 @@ class LioGateEnv(EnvBase):
         self._next = start
         self._first_sweep = start
         self._end = n if self.max_sweeps is None else min(n, start + self.max_sweeps)
-        self.session = GateSession(
-            LioSlam(src.imu, self.lio), self.gate, self.stats, mode="sample"
-        )
+        self.session = GateSession(LioSlam(src.imu, self.lio), self.gate, self.stats, mode="sample")
         self._gen = None
         self._steps = 0
         self._drift = 0.0
@@ -232,7 +232,7 @@ class LioGateEnv(EnvBase):
         at the end of the episode's sweeps."""
         if self._gen is not None and action is not None:
             try:
-                return self._gen.send(action)  # type: ignore[no-any-return]
+                return self._gen.send(action)
             except StopIteration:
                 self._gen = None
         while self._next < self._end:
@@ -240,7 +240,7 @@ class LioGateEnv(EnvBase):
             self._gen = self.session.sweep(self._source.scan(self._next))
             self._next += 1
             try:
-                return next(self._gen)  # type: ignore[no-any-return]
+                return next(self._gen)
             except StopIteration:
                 self._gen = None
         return None
@@ -314,9 +314,7 @@ class LioGateEnv(EnvBase):
             return self._output(nxt, r_kf, r_lc, done=True, with_reward=True, truncated=True)
         if nxt is None:
             truncated = self._end < len(self._source.stamps)
-            return self._output(
-                point, r_kf, r_lc, done=True, with_reward=True, truncated=truncated
-            )
+            return self._output(point, r_kf, r_lc, done=True, with_reward=True, truncated=truncated)
         return self._output(nxt, r_kf, r_lc, done=False, with_reward=True)
 
     def _note_point(self, point: DecisionPoint | None) -> DecisionPoint | None:
@@ -410,7 +408,10 @@ def _standardise(raw: float, mean_std: tuple[float, float], clip: float | None) 
 
 @env_traits("imu", "imu_mask", "context", "action_mask", "bias_target", action=ActionKind.binary)
 @domains(
-    max_sweeps=at_least(1), stats_sweeps=at_least(1), max_steps=at_least(1), accuracy_weight=NON_NEGATIVE
+    max_sweeps=at_least(1),
+    stats_sweeps=at_least(1),
+    max_steps=at_least(1),
+    accuracy_weight=NON_NEGATIVE,
 )
 def make_lio_gate_env(
     drives: Sequence[str] = ("outputs/train_drives/04s1",),

@@ -179,9 +179,7 @@ class DecisionLog:
             return self.keyframe(hooks, request.candidate, request.started)
         return self.loop(hooks, request.candidate, request.started)
 
-    def record(
-        self, request: DecisionRequest, decision: bool | LoopChoice, **extra: Any
-    ) -> None:
+    def record(self, request: DecisionRequest, decision: bool | LoopChoice, **extra: Any) -> None:
         """Record a decision taken on ``request`` (by whatever took it), with ``extra`` fields
         (a learned controller's probabilities, whether it was forced, …); the hook's cost runs
         from ``request.started`` to now."""

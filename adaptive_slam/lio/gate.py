@@ -297,8 +297,11 @@ class ObservationStats:
                 context_mean=np.asarray(data["context_mean"], float),
                 context_std=np.asarray(data["context_std"], float),
                 bias_std=np.asarray(data["bias_std"], float),
-                reward_keyframe=tuple(data["reward_keyframe"]),  # type: ignore[arg-type]
-                reward_loop=tuple(data["reward_loop"]),  # type: ignore[arg-type]
+                reward_keyframe=(
+                    float(data["reward_keyframe"][0]),
+                    float(data["reward_keyframe"][1]),
+                ),
+                reward_loop=(float(data["reward_loop"][0]), float(data["reward_loop"][1])),
                 sources=list(data.get("sources", [])),
             )
         except (ValueError, KeyError, TypeError) as exc:
@@ -388,7 +391,7 @@ class GateSession:
         self._poses = []  # the last three sweeps' (stamp, pose), for the sweep cues
         self._osys_sum = np.zeros(5)
         self._osys_n = 0
-        self._last_frame: dict[str, float] = {}
+        self._last_frame: dict[str, Any] = {}
         self.calibration: list[tuple[float, bool]] = []
         self._calibrating: float | None = None
         self.counts = {"keyframe_points": 0, "keyframe_live": 0, "loop_points": 0, "forced": 0}

@@ -35,8 +35,8 @@ Ground truth never enters this module.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from collections.abc import Generator
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
