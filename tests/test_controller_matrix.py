@@ -46,6 +46,8 @@ RUNS = [
     ("sac_encoder", "race"),  # the race env's IMU window as tokens, [c, parameters] as context
     ("ppo", "race"),  # the Gaussian head: incremental parameter updates, as SAC's action
     ("ppo", "slam2d_keyframe"),  # the Bernoulli keyframe / loop heads
+    ("static", "lio_gate"),  # the heuristic pre-filter alone (debug=smoke: a synthetic drive)
+    ("ppo", "lio_gate"),  # the multitask heads inside the LIO back-end
 ]
 
 #: The pairs that are refused, with what the message must say (what is missing, what fits).
@@ -55,6 +57,9 @@ REFUSED = {
     ("sac_encoder", "slam2d_params"): ["IMU window", "imu", "context", "use env=race"],
     ("sac_encoder", "slam2d_keyframe"): ["continuous action", "binary", "use env=race"],
     ("ppo", "slam2d_params"): ["IMU window", "imu", "env=race or env=slam2d_keyframe"],
+    ("sac", "lio_gate"): ["observation", "continuous action", "env=race", "slam2d_params"],
+    ("eigen_context", "lio_gate"): ["observation", "continuous action", "env=race"],
+    ("sac_encoder", "lio_gate"): ["continuous action", "binary", "use env=race"],
 }
 
 

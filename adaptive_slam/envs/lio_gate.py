@@ -247,20 +247,27 @@ class LioGateEnv(EnvBase):
 
     _first_sweep = 0
 
-    def _drift_increment(self) -> float:
-        """Growth of the position error of the sweep being decided since the last keyframe
-        point [m], against the ground truth with the episode's first sweep aligned (training
+    def _position_error(self) -> float:
+        """The position error [m] of the sweep being decided against the ground truth, the
+        episode's first sweep aligned (NaN without a ground truth; evaluation and training
         only: the observation never holds it)."""
         assert self.session is not None
         truth = getattr(self._source, "groundtruth", None)
         slam = self.session.slam
         if truth is None or slam.pose is None:
-            return 0.0
+            return float("nan")
         from adaptive_slam.geometry import se3
 
         i = self._next - 1
         align = np.asarray(truth[self._first_sweep]) @ se3.inverse(slam.kf_poses[0])
-        err = float(np.linalg.norm((align @ slam.pose)[:3, 3] - np.asarray(truth[i])[:3, 3]))
+        return float(np.linalg.norm((align @ slam.pose)[:3, 3] - np.asarray(truth[i])[:3, 3]))
+
+    def _drift_increment(self) -> float:
+        """Growth of :meth:`_position_error` since the last keyframe point [m] (0 without a
+        ground truth)."""
+        err = self._position_error()
+        if not np.isfinite(err):
+            return 0.0
         grown, self._drift = err - self._drift, err
         return grown
 
@@ -306,6 +313,7 @@ class LioGateEnv(EnvBase):
             "n_keyframes": len(slam.kf_poses),
             "n_loop_attempts": len(slam.loops),
             "n_loops_accepted": sum(lp.accepted for lp in slam.loops),
+            "position_error_m": self._position_error(),
         }
         self._point = nxt
         self._steps += 1
