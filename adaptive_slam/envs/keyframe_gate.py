@@ -121,6 +121,19 @@ class KeyframeRewardConfig:
         return r if self.r_max is None else float(np.clip(r, -self.r_max, self.r_max))
 
 
+def gate_specs() -> tuple[Composite, Unbounded, Composite]:
+    """The action, reward and done specs of a keyframe / loop gate (this env and the LIO's
+    ``envs.lio_gate.LioGateEnv``): float 0/1 ``keyframe`` and ``loop`` actions (``Binary(1)``),
+    one reward, ``done`` / ``terminated`` / ``truncated``."""
+    f32 = torch.float32
+    flag = Categorical(n=2, shape=(1,), dtype=torch.bool)
+    return (
+        Composite(keyframe=Binary(n=1, dtype=f32), loop=Binary(n=1, dtype=f32)),
+        Unbounded(shape=(1,), dtype=f32),
+        Composite(done=flag.clone(), terminated=flag.clone(), truncated=flag.clone()),
+    )
+
+
 class KeyframeGateEnv(EnvBase):
     """PPO's environment for the paper's keyframe and loop-trigger heads on :class:`Slam2D`.
 
@@ -201,16 +214,7 @@ class KeyframeGateEnv(EnvBase):
             reward_keyframe=Unbounded(shape=(1,), dtype=f32),
             reward_loop=Unbounded(shape=(1,), dtype=f32),
         )
-        self.action_spec = Composite(
-            keyframe=Binary(n=1, dtype=f32),
-            loop=Binary(n=1, dtype=f32),
-        )
-        self.reward_spec = Unbounded(shape=(1,), dtype=f32)
-        self.done_spec = Composite(
-            done=Categorical(n=2, shape=(1,), dtype=torch.bool),
-            terminated=Categorical(n=2, shape=(1,), dtype=torch.bool),
-            truncated=Categorical(n=2, shape=(1,), dtype=torch.bool),
-        )
+        self.action_spec, self.reward_spec, self.done_spec = gate_specs()
 
     # --- EnvBase -------------------------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:

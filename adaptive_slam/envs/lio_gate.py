@@ -30,12 +30,12 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Binary, Categorical, Composite, Unbounded
+from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from adaptive_slam.config_build import NON_NEGATIVE, at_least, build_dataclass, domains
 from adaptive_slam.datasets.pointcloud import PointCloudScan
-from adaptive_slam.envs.keyframe_gate import KeyframeRewardConfig
+from adaptive_slam.envs.keyframe_gate import KeyframeRewardConfig, gate_specs
 from adaptive_slam.envs.traits import ActionKind, env_traits
 from adaptive_slam.errors import ConfigError, InputFormatError
 from adaptive_slam.lio.gate import (
@@ -192,13 +192,7 @@ class LioGateEnv(EnvBase):
             reward_keyframe=Unbounded(shape=(1,), dtype=f32),
             reward_loop=Unbounded(shape=(1,), dtype=f32),
         )
-        self.action_spec = Composite(keyframe=Binary(n=1, dtype=f32), loop=Binary(n=1, dtype=f32))
-        self.reward_spec = Unbounded(shape=(1,), dtype=f32)
-        self.done_spec = Composite(
-            done=Categorical(n=2, shape=(1,), dtype=torch.bool),
-            terminated=Categorical(n=2, shape=(1,), dtype=torch.bool),
-            truncated=Categorical(n=2, shape=(1,), dtype=torch.bool),
-        )
+        self.action_spec, self.reward_spec, self.done_spec = gate_specs()
 
     # --- EnvBase -------------------------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
