@@ -22,7 +22,8 @@ import argparse
 
 import numpy as np
 
-from adaptive_slam.apps.lio_run import WRONG_LOOP_DEG, WRONG_LOOP_M, load_controller
+from adaptive_slam.apps.lio_controller import load_controller
+from adaptive_slam.apps.lio_run import WRONG_LOOP_DEG, WRONG_LOOP_M
 from adaptive_slam.geometry import se3
 from adaptive_slam.lio.gate import GateSession, calibrate_loop_threshold
 from adaptive_slam.lio.slam import LioConfig, LioSlam, run

@@ -448,8 +448,19 @@ def test_lio_command_with_a_trained_controller(
     flags without a controller, or a folder that is no checkpoint, exit 2 with one line."""
     from adaptive_slam.cli import main
 
+    import logging
+
     run = tmp_path / "train"
-    assert main(["train", "experiment=multitask_lio", "debug=smoke", f"hydra.run.dir={run}"]) == 0
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    try:
+        args = ["train", "experiment=multitask_lio", "debug=smoke", f"hydra.run.dir={run}"]
+        assert main(args) == 0
+    finally:
+        # Hydra's logging set-up points the root logger at this test's captured stderr, which
+        # closes with the test: later tests' loggers would write into a closed stream
+        root.handlers[:] = handlers
+        root.setLevel(level)
     ckpt = run / "checkpoints" / "last"
     base = ["lio", "--data", str(tiny_drive), "--frames", "20"]
     assert main([*base, "--out", str(tmp_path / "plain")]) == 0

@@ -163,11 +163,13 @@ def run_lio(
     """Check the inputs, run the pipeline over the first ``frames`` sweeps (all when
     ``None``) and evaluate (see the module docstring). ``controller``: a checkpoint directory of
     ``adaptive-slam train experiment=multitask_lio`` whose heads take the decisions by the
-    paper's deployment rules (``lio.gate``); ``heads`` which act (:data:`HEAD_ROWS`: the
-    ablation rows), ``loop_threshold`` τ (default: the checkpoint's gate setting);
+    paper's deployment rules (``lio.gate``); ``heads`` which act
+    (``apps.lio_controller.HEAD_ROWS``: the ablation rows), ``loop_threshold`` τ (default:
+    the checkpoint's gate setting);
     ``calibrate``: verify every loop candidate's best stream and write the calibrated τ
     (``lio.gate.calibrate_loop_threshold``) into the metrics — run it on the tuning sequence and
     deploy with that τ frozen."""
+    from adaptive_slam.apps.lio_controller import load_controller
     from adaptive_slam.datasets.lio_sequence import read_lio_sequence
 
     gate = None
@@ -244,38 +246,6 @@ def run_lio(
                 "verified": v.astype(int).tolist(),
             }
     return LioRun(slam, times, poses, ref, metrics)
-
-
-#: The controller's ablation rows (the paper's Table II): which heads act.
-HEAD_ROWS = {
-    "none": (False, False, False),
-    "imu": (True, False, False),
-    "imu_kf": (True, True, False),
-    "full": (True, True, True),
-}
-
-
-def load_controller(
-    path: str | Path, heads: str, loop_threshold: float | None
-) -> tuple[Any, Any, Any]:
-    """The deployed controller of a checkpoint: (policy, statistics, gate settings) with the
-    ``heads`` of an ablation row and τ. Refused (exit 2) before any work when it is not one."""
-    import torch
-
-    from adaptive_slam.envs.lio_gate import LearnedGate, gate_from_record
-
-    if heads not in HEAD_ROWS:
-        raise ConfigError(f"--heads {heads!r}: use one of {', '.join(HEAD_ROWS)}")
-    policy, record = LearnedGate.from_checkpoint(path)
-    bias, kf, lc = HEAD_ROWS[heads]
-    overrides: dict[str, Any] = {"bias_head": bias, "keyframe_head": kf, "loop_head": lc}
-    if loop_threshold is not None:
-        if not 0.0 <= loop_threshold <= 1.0:
-            raise ConfigError(f"--loop-threshold {loop_threshold!r}: must be in [0, 1]")
-        overrides["loop_threshold"] = float(loop_threshold)
-    stats, gate_cfg = gate_from_record(record, Path(path), **overrides)
-    torch.set_num_threads(1)  # one decision at a time: one thread is the fastest (guide)
-    return policy, stats, gate_cfg
 
 
 def bias_errors(slam: LioSlam, imu: Any, session: Any) -> dict[str, Any]:

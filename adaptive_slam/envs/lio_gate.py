@@ -14,8 +14,8 @@ injected by the session, as deployed). Rewards as the paper (Sec. III-D): r^kf =
 α2‖Δθ‖ + α3 q) − α4 a, r^lc = a^lc V − β a^lc, standardised with the fixed statistics and
 clipped to ±``reward.r_max``; zero on forced points.
 
-:class:`LearnedGate` — the trained encoder and heads answering a session's points (batch 1, the
-LSTM state carried from point to point): p_kf, u_lc and b̂ in one forward pass.
+:func:`gate_record` / :func:`gate_from_record` — what a checkpoint keeps of the env for
+deployment (``apps.lio_controller.LearnedGate`` is the deployed controller).
 :func:`make_lio_gate_env` builds the env for Hydra (``conf/env/lio_gate.yaml``).
 """
 
@@ -53,7 +53,7 @@ from adaptive_slam.lio.slam import LioConfig, LioSlam, LioSource
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["LearnedGate", "LioGateEnv", "load_sources", "make_lio_gate_env"]
+__all__ = ["LioGateEnv", "gate_from_record", "gate_record", "load_sources", "make_lio_gate_env"]
 
 #: The loop block a drive list may name as ``synthetic:SEED:SWEEPS`` (``lio.synthetic``): three
 #: laps of an 80 × 60 m block, the only training drive with revisits (KITTI 04 and 00's first
@@ -468,67 +468,6 @@ def make_lio_gate_env(
     )
     env.set_seed(seed)
     return env
-
-
-# ------------------------------------------------------------------------------ deployment
-class LearnedGate:
-    """The trained encoder and heads as a session's policy (batch 1, LSTM state carried, one
-    forward pass per point giving p_kf, u_lc and b̂). ``from_checkpoint`` reads a PPO
-    checkpoint directory of ``experiment=multitask_lio`` and the statistics its env used."""
-
-    def __init__(self, encoder: torch.nn.Module, heads: torch.nn.Module) -> None:
-        self.encoder = encoder.eval()
-        self.heads = heads.eval()
-        self.state: Any = None
-        self.ms: list[float] = []
-
-    def __call__(self, point: DecisionPoint) -> GateAction:
-        import time
-
-        t0 = time.perf_counter()
-        with torch.no_grad():
-            out = self.encoder(
-                torch.as_tensor(point.imu)[None],
-                torch.as_tensor(point.context)[None],
-                torch.as_tensor(point.imu_mask)[None],
-                self.state,
-            )
-            self.state = out.state
-            kf_logit, lc_logit = self.heads(out.policy_obs)
-        bias = out.bias[0].double().numpy() if point.kind == "keyframe" else None
-        action = GateAction(
-            p_keyframe=float(torch.sigmoid(kf_logit).reshape(-1)[0]),
-            u_loop=float(torch.sigmoid(lc_logit).reshape(-1)[0]),
-            bias=bias,
-        )
-        self.ms.append(1e3 * (time.perf_counter() - t0))
-        return action
-
-    @classmethod
-    def from_checkpoint(cls, path: str | Path) -> tuple[LearnedGate, dict[str, Any]]:
-        """The controller in checkpoint directory ``path`` (``…/checkpoints/last``) and its
-        run's record (``gate.json`` beside ``checkpoints/``: the statistics' path and the gate
-        settings); anything else raises :class:`InputFormatError` naming the path."""
-        from adaptive_slam.modules import BernoulliHeads, SharedTemporalEncoder
-        from adaptive_slam.trainers.checkpoint import read_checkpoint
-
-        state = read_checkpoint(path)
-        spec = state.get("spec", {})
-        if spec.get("env") != "LioGateEnv" or spec.get("heads") != "bernoulli":
-            raise InputFormatError(
-                Path(path), None, f"not a multitask_lio checkpoint (env {spec.get('env')!r})"
-            )
-        encoder = SharedTemporalEncoder(
-            int(spec["imu_dim"]),
-            int(spec["context_dim"]),
-            d_model=int(spec["d_model"]),
-            n_heads=int(spec["n_heads"]),
-            imu_attends_context=bool(spec.get("imu_attends_context", False)),
-        )
-        encoder.load_state_dict(state["encoder"])
-        heads = BernoulliHeads(encoder.policy_readout.out_features)
-        heads.load_state_dict(state["heads"])
-        return cls(encoder, heads), state.get("env_record", {})
 
 
 def gate_record(env: LioGateEnv) -> dict[str, Any]:

@@ -4,7 +4,7 @@ points, observation, standardisation, deployment rules and bias injection (numpy
 :class:`GateSession` drives :meth:`LioSlam.process <adaptive_slam.lio.slam.LioSlam.process>` for
 one sequence and turns each decision the back-end waits for into a :class:`DecisionPoint` for
 a policy — the training env (``envs.lio_gate.LioGateEnv``) or the deployed controller
-(``envs.lio_gate.LearnedGate``) — and applies the policy's :class:`GateAction` by the paper's
+(``apps.lio_controller.LearnedGate``) — and applies the policy's :class:`GateAction` by the paper's
 rules (Sec. III-A, III-D of the shared-encoder multitask paper):
 
 * **keyframe** (one point per registered sweep): the heuristic pre-filter H (LIO-SAM's rules,
