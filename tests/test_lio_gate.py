@@ -446,9 +446,9 @@ def test_lio_command_with_a_trained_controller(
     """``train experiment=multitask_lio debug=smoke`` writes a checkpoint that ``lio
     --controller`` deploys; ``--heads none`` is the heuristic back-end itself; the controller's
     flags without a controller, or a folder that is no checkpoint, exit 2 with one line."""
-    from adaptive_slam.cli import main
-
     import logging
+
+    from adaptive_slam.cli import main
 
     run = tmp_path / "train"
     root = logging.getLogger()
