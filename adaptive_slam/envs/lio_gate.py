@@ -179,6 +179,9 @@ class LioGateEnv(EnvBase):
         self._gen: Any = None
         self._point: DecisionPoint | None = None
         self.session: GateSession | None = None
+        self._first_sweep = 0  # the episode's first sweep (the drift's alignment)
+        self._drift_at_point = 0.0  # the drift growth of the current keyframe point
+        self._last_stamp = 0.0  # the last point's sweep stamp (loop points have none)
         self._make_specs()
 
     def _make_specs(self) -> None:
@@ -238,8 +241,6 @@ class LioGateEnv(EnvBase):
             except StopIteration:
                 self._gen = None
         return None
-
-    _first_sweep = 0
 
     def _position_error(self) -> float:
         """The position error [m] of the sweep being decided against the ground truth, the
@@ -326,8 +327,6 @@ class LioGateEnv(EnvBase):
             self._drift_at_point = self._drift_increment()
         return point
 
-    _drift_at_point = 0.0
-
     def _output(
         self,
         point: DecisionPoint,
@@ -359,8 +358,6 @@ class LioGateEnv(EnvBase):
         if with_reward:
             out["reward"] = torch.tensor([r_kf + r_lc], dtype=f32)
         return TensorDict(out, batch_size=torch.Size([]), device=self.device)
-
-    _last_stamp = 0.0
 
     def record(self) -> dict[str, Any]:
         """What a checkpoint keeps for deployment (:func:`gate_record`)."""

@@ -388,7 +388,9 @@ class GateSession:
         self.bias_updates = 0
         self.bias_history: list[tuple[float, FloatArray]] = []  # (stamp, b̃) after each update
         self._imu_end = -np.inf  # the last IMU sample time already given to the encoder
-        self._poses = []  # the last three sweeps' (stamp, pose), for the sweep cues
+        self._poses: list[tuple[float, FloatArray]] = []  # the last three sweeps', for the cues
+        self._osys_now = np.zeros(5)  # o_sys of the last keyframe point
+        self._pending_attempts: int | None = None  # loops before a triggered verification
         self._osys_sum = np.zeros(5)
         self._osys_n = 0
         self._last_frame: dict[str, Any] = {}
@@ -550,8 +552,6 @@ class GateSession:
         self._pending_attempts = len(self.slam.loops) if choice != "none" else None
         return choice
 
-    _pending_attempts: int | None = None
-
     def loop_outcome(self) -> dict[str, Any] | None:
         """The outcome of the last triggered attempt once the back-end ran it (``accepted``,
         ``fitness_m2``), ``None`` when none ran."""
@@ -606,15 +606,11 @@ class GateSession:
         acc = imu.acc[sel].mean(0) - mid.T @ (accel - gravity)
         return np.concatenate([gyro, acc])
 
-    _poses: list[tuple[float, FloatArray]] = []
-
     def _osys(self, n_kf: int, n_factors: int, opt_ms: float, attempts: int) -> None:
         fitness = self._last_frame.get("fitness", 0.0)
         self._osys_now = np.array([n_kf, n_factors, opt_ms, fitness, attempts], float)
         self._osys_sum += self._osys_now
         self._osys_n += 1
-
-    _osys_now = np.zeros(5)
 
     def _imu_tokens(self, until: float) -> FloatArray:
         """Raw tokens (n, 7) of the samples in (last window end, ``until``], newest last."""
@@ -746,7 +742,9 @@ def collect_statistics(
                 while True:
                     contexts.append(point.raw_context)
                     if point.kind == "keyframe":
-                        tokens.extend(_unstandardised_tokens(session, point))
+                        # raw: the statistics' session standardises with the identity and
+                        # does not clip (statistics_config)
+                        tokens.extend(point.imu[point.imu_mask].astype(float))
                         if not point.heuristic:
                             gains.append(
                                 keyframe_reward(
@@ -805,12 +803,6 @@ def _spread(values: FloatArray) -> FloatArray:
     entry the heuristic runs never filled, e.g. the smoothed bias: it is then shown as is)."""
     std = values.std(0)
     return np.where(std > 1e-9, std, 1.0)
-
-
-def _unstandardised_tokens(session: GateSession, point: DecisionPoint) -> list[FloatArray]:
-    # the statistics' session runs with identity statistics, so the tokens are raw (unclipped
-    # as long as the identity's clip is not hit: it runs with a huge clip)
-    return list(point.imu[point.imu_mask].astype(float))
 
 
 def _half_stats(on: FloatArray, off: float) -> tuple[float, float]:
