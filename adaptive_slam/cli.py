@@ -238,7 +238,7 @@ def _localize_on_map(cfg: Any) -> int:
     map_points = read_saved_map(map_dir)  # before any work, like the output location
     with OutputSet(cfg.out) as outputs:
         scan_log, reference = _log_and_reference(cfg)
-        trajectory, metrics = run_localization(
+        trajectory, metrics, online = run_localization(
             scan_log,
             map_points,
             cfg.slam,
@@ -248,10 +248,11 @@ def _localize_on_map(cfg: Any) -> int:
             global_search=cfg.localization.global_search,
             min_inlier_ratio=cfg.localization.min_inlier_ratio,
             recent_scans=cfg.localization.recent_scans,
+            local_slam=cfg.localization.local_slam,
         )
         _check_processed(metrics, cfg)
         with outputs.writing() as staging:
-            written = write_localization_outputs(staging, trajectory, metrics, reference)
+            written = write_localization_outputs(staging, trajectory, metrics, reference, online)
         committed = outputs.commit()
         paths = [committed[p.name] for p in written.values()]
     keys = ("n_scans", "n_skipped_scans", "scans_per_second", "localization_inlier_ratio_mean")

@@ -42,6 +42,7 @@ class HalfResult:
     n_relations: int
     map_points: int
     localized: dict[str, float]
+    online: dict[str, float]
     whole_slam: dict[str, float]
     inlier_ratio_min: float
     kept_prediction: int
@@ -59,14 +60,15 @@ def _stats(rel: Any) -> dict[str, float]:
     return {k: float(d[k]) for k in _KEYS}
 
 
-def run_log(name: str, overrides: list[str], kidnapped: bool) -> HalfResult:
+def run_log(name: str, overrides: list[str], kidnapped: bool, reverse: bool = False) -> HalfResult:
     from adaptive_slam.cli import _compose, load_log
     from adaptive_slam.config_build import build_dataclass
     from adaptive_slam.datasets import Relations, ScanLog, read_relations
     from adaptive_slam.datasets.log import on_scan_clock
+    from adaptive_slam.geometry import se2
     from adaptive_slam.metrics import relations_metric
     from adaptive_slam.slam2d.config import Slam2DCommandConfig
-    from adaptive_slam.slam2d.localize_map import localize_log, read_saved_map
+    from adaptive_slam.slam2d.localize_map import AnchoredLocalizer, localize_log, read_saved_map
     from adaptive_slam.slam2d.run import resolve_odometry, run_slam2d, write_outputs
 
     path = RAW / f"{name}.clf.gz"
@@ -79,6 +81,8 @@ def run_log(name: str, overrides: list[str], kidnapped: bool) -> HalfResult:
     half = len(log) // 2
     first = ScanLog(log.scans[:half], log.path)
     second = ScanLog(log.scans[half:], log.path)
+    if reverse:  # map the second half, localize the first on it
+        first, second = second, first
 
     # the relations whose two scans are both in the second half
     stamps = np.sort(np.array([s.timestamp for s in second.scans], dtype=float))
@@ -96,7 +100,15 @@ def run_log(name: str, overrides: list[str], kidnapped: bool) -> HalfResult:
     with tempfile.TemporaryDirectory() as tmp:
         write_outputs(mapping, tmp)
         map_points = read_saved_map(tmp)
-    initial = np.zeros(3) if kidnapped else mapping.trajectory.poses[-1]
+    whole = run_slam2d(log, config, progress=False, relations=Relations(t1, t2, delta))
+    if kidnapped:
+        initial = np.zeros(3)
+    elif reverse:  # the first scan's pose in the mapped half's frame, from the whole-log SLAM
+        tw, w = whole.trajectory.timestamps, whole.trajectory.poses
+        at = [int(np.argmin(np.abs(tw - log.scans[i].timestamp))) for i in (half, 0)]
+        initial = se2.between(w[at[0]], w[at[1]])
+    else:
+        initial = mapping.trajectory.poses[-1]
     start = time.perf_counter()
     used, poses, loc, results = localize_log(
         second,
@@ -106,11 +118,16 @@ def run_log(name: str, overrides: list[str], kidnapped: bool) -> HalfResult:
         global_search=kidnapped,
         min_inlier_ratio=cfg.localization.min_inlier_ratio,
         recent_scans=cfg.localization.recent_scans,
+        local_slam=cfg.localization.local_slam,
     )
     seconds_loc = time.perf_counter() - start
-    localized = relations_metric(on_scan_clock(used, poses), t1, t2, delta)
+    online = relations_metric(on_scan_clock(used, poses), t1, t2, delta)
+    # the final trajectory (what trajectory.tum holds): with the local SLAM, the scans at their
+    # keyframes' optimised poses; the map-only localizer's is its online one
+    final = online
+    if isinstance(loc, AnchoredLocalizer) and loc.slam is not None:
+        final = relations_metric(loc.slam.trajectory(), t1, t2, delta)
 
-    whole = run_slam2d(log, config, progress=False, relations=Relations(t1, t2, delta))
     whole_rel = {
         k[len("relations_") :]: v for k, v in whole.metrics.items() if k.startswith("relations_")
     }
@@ -121,7 +138,8 @@ def run_log(name: str, overrides: list[str], kidnapped: bool) -> HalfResult:
         n_localized_scans=len(second),
         n_relations=int(keep.sum()),
         map_points=int(len(map_points)),
-        localized=_stats(localized),
+        localized=_stats(final),
+        online=_stats(online),
         whole_slam={k: float(whole_rel[k]) for k in _KEYS},
         inlier_ratio_min=float(np.nanmin(ratios)) if len(ratios) else float("nan"),
         kept_prediction=int(loc.counters["n_prediction_kept"]),
@@ -138,6 +156,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--kidnapped", action="store_true", help="start at the map origin, global search"
     )
+    parser.add_argument(
+        "--reverse",
+        action="store_true",
+        help="map the second half, localize the first (start from the whole-log SLAM's pose)",
+    )
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("overrides", nargs="*", help="key=value of conf/slam2d.yaml")
     args = parser.parse_args(argv)
@@ -151,19 +174,20 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
-    rows = [run_log(name, args.overrides, args.kidnapped) for name in args.logs]
+    rows = [run_log(name, args.overrides, args.kidnapped, args.reverse) for name in args.logs]
     print(
         "| log | mapped scans | localized scans | relations in the 2nd half "
-        "| localized: trans mean ± std [m] | rot mean [°] "
+        "| localized: trans mean ± std [m] | rot mean [°] | online: trans mean ± std [m] "
         "| SLAM of the whole log, same relations [m] | rot mean [°] | min inlier ratio "
         "| scans kept at odometry | correlative searches | localize scans/s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        a, b = r.localized, r.whole_slam
+        a, b, o = r.localized, r.whole_slam, r.online
         print(
             f"| {r.log} | {r.n_map_scans} | {r.n_localized_scans} | {int(a['n_relations'])} "
             f"| {a['trans_mean_m']:.3f} ± {a['trans_std_m']:.3f} | {a['rot_mean_deg']:.2f} "
+            f"| {o['trans_mean_m']:.3f} ± {o['trans_std_m']:.3f} "
             f"| {b['trans_mean_m']:.3f} ± {b['trans_std_m']:.3f} | {b['rot_mean_deg']:.2f} "
             f"| {r.inlier_ratio_min:.2f} | {r.kept_prediction} | {r.correlative_used} "
             f"| {r.n_localized_scans / r.seconds_localize:.0f} |"

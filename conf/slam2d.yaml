@@ -25,7 +25,8 @@ localization:           # --localize-on DIR: track the log on DIR/map.npy (no ma
   initial_y_m: 0.0
   initial_theta_rad: 0.0
   global_search: false  # true: the start is unknown (kidnapped robot), searched over the whole map
-  min_inlier_ratio: 0.5  # a scan matching the map worse keeps its odometry prediction
+  min_inlier_ratio: 0.5  # a keyframe (a scan) matching the map worse is not anchored (keeps its prediction)
+  local_slam: true      # the SLAM in the map's frame, keyframes anchored to the map; false: scan-by-scan ICP
 slam:
   scan_filter:
     min_range_m: 0.1

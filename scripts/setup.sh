@@ -22,6 +22,7 @@ PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
-.venv/bin/python -m pip install -q --upgrade pip setuptools wheel
-.venv/bin/python -m pip install -q -e ".[test]"
+# no wheel cache: the CUDA-enabled torch wheels alone are ~4 GB, twice that with a cache copy
+.venv/bin/python -m pip install -q --no-cache-dir --upgrade pip setuptools wheel
+.venv/bin/python -m pip install -q --no-cache-dir -e ".[test]"
 test -x .venv/bin/adaptive-slam

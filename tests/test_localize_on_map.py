@@ -33,7 +33,12 @@ def files(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
 
 
-def test_a_second_drive_is_tracked_in_the_map_frame_from_a_wrong_start(map_dir: Path) -> None:
+@pytest.mark.parametrize("local_slam", [True, False])
+def test_a_second_drive_is_tracked_in_the_map_frame_from_a_wrong_start(
+    map_dir: Path, local_slam: bool
+) -> None:
+    """Both localizers: the local SLAM anchored to the map (the default) and the scan-by-scan
+    ICP on the map."""
     mapping = simulate_run(make_room(0), seed=0)  # the run map_dir was made from (sim:room)
     drive = simulate_run(make_room(0), seed=3)  # same room, other noise
     to_map = se2.inverse(mapping.ground_truth.poses[0])  # the map frame: its first scan's
@@ -42,7 +47,9 @@ def test_a_second_drive_is_tracked_in_the_map_frame_from_a_wrong_start(map_dir: 
     start = se2.compose(truth[SKIP], np.array([0.25, -0.2, 0.1]))  # 0.32 m, 5.7° off
     config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
     before = files(map_dir)
-    trajectory, metrics = run_localization(log, read_saved_map(map_dir), config, start)
+    trajectory, metrics, _ = run_localization(
+        log, read_saved_map(map_dir), config, start, local_slam=local_slam
+    )
     assert files(map_dir) == before  # the saved map is only read
     assert len(trajectory) == len(log) == metrics["n_scans"]
     err = se2.between_many(truth[SKIP:], trajectory.poses)
@@ -52,6 +59,10 @@ def test_a_second_drive_is_tracked_in_the_map_frame_from_a_wrong_start(map_dir: 
     assert metrics["localization_correlative_used"] >= 1  # the first scan's search fixed the start
     assert metrics["localization_inlier_ratio_min"] > 0.9
     assert "n_keyframes" not in metrics and metrics["mode"] == "localize"
+    assert metrics["localization_local_slam"] is local_slam
+    if local_slam:  # the whole room is mapped: every keyframe matches the map and is anchored
+        assert metrics["localization_anchors"] == metrics["localization_keyframes_in_memory"] > 5
+        assert metrics["localization_anchors_rejected"] == 0
 
 
 def test_without_the_search_the_wrong_start_would_stay(map_dir: Path) -> None:
@@ -65,12 +76,14 @@ def test_without_the_search_the_wrong_start_would_stay(map_dir: Path) -> None:
     base = Slam2DConfig()
     log = ScanLog(drive.scans[SKIP : SKIP + 5], Path("sim"))
     tracking = replace(base.tracking, use_odometry=True)
-    found, _ = run_localization(
+    found, _, _ = run_localization(
         log, read_saved_map(map_dir), replace(base, tracking=tracking), start
     )
     assert np.hypot(*se2.between(truth0, found.poses[0])[:2]) < 0.05
     narrow = replace(tracking, correlative=replace(tracking.correlative, window_theta_rad=0.02))
-    lost, _ = run_localization(log, read_saved_map(map_dir), replace(base, tracking=narrow), start)
+    lost, _, _ = run_localization(
+        log, read_saved_map(map_dir), replace(base, tracking=narrow), start
+    )
     assert abs(se2.between(truth0, lost.poses[0])[2]) > 0.3
 
 
@@ -83,10 +96,17 @@ def test_cli_localize_on_writes_trajectory_metrics_and_groundtruth(
     argv = ["slam2d", "--log", "sim:room", "--localize-on", str(map_dir), "--out", str(out)]
     assert main([*argv, "--reference", "log", "--no-progress", "--use-odometry"]) == 0
     names = sorted(p.name for p in out.iterdir() if p.name != MANIFEST)
-    assert names == ["groundtruth.tum", "metrics.json", "trajectory.tum"]
+    assert names == ["groundtruth.tum", "metrics.json", "trajectory.tum", "trajectory_online.tum"]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["map"] == str(map_dir) and metrics["n_scans"] == 103
     assert metrics["ate_rmse_m"] < 0.02  # measured 0.002 m
+    assert metrics["online_ate_rmse_m"] < 0.02
+    assert metrics["localization_local_slam"] is True
+    old = tmp_path / "old"  # the scan-by-scan localizer writes its online poses only
+    argv[-1] = str(old)
+    assert main([*argv, "--no-progress", "--use-odometry", "localization.local_slam=false"]) == 0
+    assert not (old / "trajectory_online.tum").exists()
+    assert json.loads((old / "metrics.json").read_text())["localization_local_slam"] is False
     assert metrics["use_odometry"] is True
 
 
@@ -126,7 +146,8 @@ def test_out_must_not_be_the_map_folder(map_dir: Path, capsys: pytest.CaptureFix
     assert files(map_dir) == before
 
 
-def test_kidnapped_start_is_found_by_the_global_search(map_dir: Path) -> None:
+@pytest.mark.parametrize("local_slam", [True, False])
+def test_kidnapped_start_is_found_by_the_global_search(map_dir: Path, local_slam: bool) -> None:
     mapping = simulate_run(make_room(0), seed=0)
     drive = simulate_run(make_room(0), seed=3)
     to_map = se2.inverse(mapping.ground_truth.poses[0])
@@ -137,11 +158,13 @@ def test_kidnapped_start_is_found_by_the_global_search(map_dir: Path) -> None:
     unknown = np.array([0.0, 0.0, 0.0])
     assert np.hypot(*se2.between(unknown, truth[start])[:2]) > 2.0  # far beyond the window
     points = read_saved_map(map_dir)
-    found, metrics = run_localization(log, points, config, unknown, global_search=True)
+    found, metrics, _ = run_localization(
+        log, points, config, unknown, global_search=True, local_slam=local_slam
+    )
     err = se2.between_many(truth[start : start + 10], found.poses)
     assert np.hypot(err[:, 0], err[:, 1]).max() < 0.03  # measured 4 mm
     assert metrics["localization_global_search"] is True
-    lost, _ = run_localization(log, points, config, unknown)  # the local search alone
+    lost, _, _ = run_localization(log, points, config, unknown, local_slam=local_slam)
     assert np.hypot(*se2.between(truth[start], lost.poses[0])[:2]) > 0.5
 
 
@@ -222,3 +245,38 @@ def test_recent_scans_must_not_be_negative(
     assert main([*argv, "--no-progress", "localization.recent_scans=-1"]) == 2
     assert "localization.recent_scans" in one_line(capsys)
     assert not (tmp_path / "x").exists()
+
+
+def test_local_slam_anchor_pulls_the_keyframe_onto_the_map_and_skips_what_it_lacks(
+    map_dir: Path,
+) -> None:
+    """The anchor of a keyframe is its scan's ICP match on the saved map: a keyframe tracked
+    0.15 m off is pulled back to where the scan fits the map; a scan that sees nothing of the
+    map (a 0.7 m ring) adds no prior and is counted."""
+    from adaptive_slam.datasets import LaserScan
+    from adaptive_slam.slam2d.filters import scan_to_points
+    from adaptive_slam.slam2d.localize_map import AnchoredLocalizer
+
+    mapping = simulate_run(make_room(0), seed=0)
+    drive = simulate_run(make_room(0), seed=3)
+    to_map = se2.inverse(mapping.ground_truth.poses[0])
+    truth = se2.compose(to_map, drive.ground_truth.poses[SKIP])
+    config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
+    loc = AnchoredLocalizer(read_saved_map(map_dir), config, truth)
+    first = loc.step(drive.scans[SKIP])
+    assert first is not None and loc.slam is not None
+    assert loc.counters["n_anchors"] == 1
+    # a second keyframe, committed 0.15 m off, then anchored
+    points, _ = scan_to_points(drive.scans[SKIP], config.scan_filter)
+    off = se2.compose(first.pose, np.array([0.15, 0.0, 0.0]))
+    graph = loc.slam.graph
+    graph.add_node(off, se2.between(graph.poses[0], off))
+    loc._anchor(1, points, off)
+    poses = graph.optimize(extra_iterations=2)
+    assert loc.counters["n_anchors"] == 2
+    assert np.hypot(*(poses[1] - first.pose)[:2]) < 0.08  # pulled most of the way back
+    angles = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    ring = LaserScan(np.full(360, 0.7), angles, 0.0)
+    ring_points, _ = scan_to_points(ring, config.scan_filter)
+    loc._anchor(1, ring_points, poses[1])
+    assert loc.counters["n_anchors"] == 2 and loc.counters["n_anchors_rejected"] == 1

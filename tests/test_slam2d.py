@@ -229,6 +229,25 @@ def test_pose_graph_chain_without_loop() -> None:
     np.testing.assert_allclose(poses, [[0, 0, 0], [1, 0, 0]], atol=1e-9)
 
 
+def test_pose_graph_absolute_priors_move_a_loosely_held_chain() -> None:
+    """``first_prior_sigmas`` loosens the first node's prior; ``add_prior`` ties a node to an
+    absolute pose (a match on a saved map), and the chain follows it. With the default pinned
+    first node, the same prior cannot move node 0."""
+    info = np.diag([1 / 0.05**2, 1 / 0.05**2, 1 / 0.01**2])
+    moved = {}
+    for sigmas in (np.array([1.0, 1.0, 0.3]), None):
+        graph = PoseGraph2D(first_prior_sigmas=sigmas)
+        graph.add_node(np.zeros(3))
+        graph.add_node(np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+        graph.optimize()
+        graph.add_prior(1, np.array([1.3, 0.2, 0.0]), info)
+        moved[sigmas is None] = graph.optimize(extra_iterations=2).copy()
+    loose, pinned = moved[False], moved[True]
+    np.testing.assert_allclose(loose[1], [1.3, 0.2, 0.0], atol=0.01)
+    np.testing.assert_allclose(loose[0], [0.3, 0.2, 0.0], atol=0.01)  # the chain moved with it
+    np.testing.assert_allclose(pinned[0], [0.0, 0.0, 0.0], atol=1e-6)
+
+
 def test_pose_graph_requires_odometry_after_first_node() -> None:
     graph = PoseGraph2D()
     graph.add_node(np.zeros(3))

@@ -291,7 +291,10 @@ class LocalizationConfig:
     ``min_inlier_ratio`` of its points on the map keeps its (odometry) prediction: it sees
     mostly what the map lacks, and a match would slide onto what the map has. ICP aligns each
     scan to the map together with the last ``recent_scans`` localized scans (0: the map alone).
-    See :mod:`adaptive_slam.slam2d.localize_map`."""
+    With ``local_slam`` (the default) the log instead runs through the SLAM in the map's frame,
+    its keyframes (in memory only) anchored to the saved map by prior factors wherever at least
+    ``min_inlier_ratio`` of a keyframe's points match it (``recent_scans`` unused). See
+    :mod:`adaptive_slam.slam2d.localize_map`."""
 
     map: str | None = None
     initial_x_m: float = 0.0
@@ -300,6 +303,7 @@ class LocalizationConfig:
     global_search: bool = False
     min_inlier_ratio: float = 0.5
     recent_scans: int = RECENT_SCANS
+    local_slam: bool = True
 
     @property
     def initial_pose(self) -> np.ndarray:

@@ -1,5 +1,13 @@
 """Localization on a saved map: track a log against the ``map.npy`` an earlier ``slam2d`` run
-wrote (``adaptive-slam slam2d --localize-on DIR``), with no map update and no keyframe.
+wrote (``adaptive-slam slam2d --localize-on DIR``), with no map update and no keyframe saved.
+
+Two localizers. The default, :class:`AnchoredLocalizer` (``localization.local_slam``), runs the
+log through the SLAM in the map's frame and ties each of its keyframes to the saved map by a
+prior factor where the keyframe's scan matches the map (the pure-localization mode of
+Cartographer-style systems: a local SLAM whose keyframes stay in memory); where the robot sees
+what the map lacks, the local SLAM carries the pose, and the graph pulls it back onto the map
+wherever the map is in view. :class:`MapLocalizer` (``localization.local_slam=false``) matches
+each scan on its own, as follows.
 
 Each scan is filtered as in the SLAM, predicted from the log's odometry (``use_odometry`` and a
 scan that has it; constant velocity otherwise) and aligned to the fixed map by the SLAM's ICP
@@ -50,6 +58,8 @@ from adaptive_slam.icp2d.matchers import register
 from adaptive_slam.icp2d.target import TargetCloud
 from adaptive_slam.slam2d.config import RECENT_SCANS, Slam2DConfig
 from adaptive_slam.slam2d.filters import scan_to_points
+from adaptive_slam.slam2d.slam import Slam2D
+from adaptive_slam.slam2d.tracking import translation_shape
 
 FloatArray = NDArray[np.float64]
 
@@ -250,6 +260,94 @@ class MapLocalizer:
         return match[1] - weight * dist
 
 
+#: Standard deviations [x, y, θ] of the prior on a local-SLAM localizer's first keyframe, at the
+#: pose the first scan's search found: loose, the map anchors fix the frame.
+ORIGIN_SIGMAS = (1.0, 1.0, 0.3)
+
+
+class AnchoredLocalizer:
+    """Localization as a local SLAM tied to the saved map (``localization.local_slam``; the
+    pure-localization mode of Cartographer-style systems). The log runs through :class:`Slam2D`
+    with the command's settings — scan-to-map tracking on its own recent keyframes, the wheel
+    odometry, its loop closures — in the saved map's frame: its first keyframe starts where the
+    first scan's search (or the global search) put it, and each keyframe's scan is aligned to the
+    saved map by ICP from its tracked pose; where at least ``min_inlier_ratio`` of its points lie
+    on the map, that pose becomes a prior factor on the keyframe's graph node (the match's
+    translational information shape, the loop-closure sigmas and Cauchy kernel). The pose graph
+    thus keeps the local chain consistent where the saved map is out of view and pulls it onto
+    the map wherever the map is in view. The keyframes live in memory only: the saved map is
+    never changed. Poses are the online ones (what the robot knows at each scan)."""
+
+    def __init__(
+        self,
+        map_points: FloatArray,
+        config: Slam2DConfig,
+        initial_pose: FloatArray,
+        global_search: bool = False,
+        min_inlier_ratio: float = 0.5,
+    ) -> None:
+        self.map_points = map_points
+        self.config = config
+        self.min_inlier_ratio = min_inlier_ratio
+        self.global_search = global_search
+        self.recent_scans = 0
+        # the first scan's search: the map-only localizer's, from the initial pose or global
+        self._start = MapLocalizer(map_points, config, initial_pose, global_search, 0.0, 0)
+        self.target = self._start.target
+        self.slam: Slam2D | None = None
+        self.counters = self._start.counters
+        for key in ("n_anchors", "n_anchors_rejected", "n_anchor_failures"):
+            self.counters.setdefault(key, 0)
+
+    def step(self, scan: LaserScan) -> LocalizedScan | None:
+        """Localize one scan (``None``: too few beams after filtering; skipped and counted)."""
+        correlative = False
+        if self.slam is None:
+            first = self._start.step(scan)
+            if first is None:
+                return None
+            self.slam = Slam2D(
+                self.config,
+                origin=first.pose,
+                origin_sigmas=np.array(ORIGIN_SIGMAS),
+                anchor=self._anchor,
+            )
+            correlative = first.correlative
+        tracked = self.slam.track(scan)
+        result = self.slam.commit(tracked)
+        if result.skipped:
+            self.counters["n_skipped_scans"] += 1
+            return None
+        pose = np.asarray(result.pose, dtype=float)
+        dist, _ = self.target.nearest(se2.transform_points(pose, tracked.points))
+        ratio = float(np.mean(dist <= self.config.tracking.inlier_distance_m))
+        correlative = correlative or bool(tracked.match.get("fallback", False))
+        return LocalizedScan(pose.copy(), ratio, correlative)
+
+    def _anchor(self, kf: int, points: FloatArray, pose: FloatArray) -> None:
+        t = self.config.tracking
+        icp = register(points, self.target, pose, variant=t.variant, options=t.icp)
+        if not icp.success:
+            self.counters["n_anchor_failures"] += 1
+            return
+        matched = np.asarray(icp.transform, dtype=float)
+        dist, _ = self.target.nearest(se2.transform_points(matched, points))
+        if float(np.mean(dist <= t.inlier_distance_m)) < self.min_inlier_ratio:
+            self.counters["n_anchors_rejected"] += 1  # it sees mostly what the map lacks
+            return
+        shape = translation_shape(icp, t.min_information_ratio)
+        pg = self.config.pose_graph
+        info = np.zeros((3, 3))
+        info[:2, :2] = (np.eye(2) if shape is None else shape) / pg.loop_sigma_xy_m**2
+        info[2, 2] = 1.0 / pg.loop_sigma_theta_rad**2
+        assert self.slam is not None
+        self.slam.graph.add_prior(kf, matched, info)
+        self.counters["n_anchors"] += 1
+
+
+Localizer = MapLocalizer | AnchoredLocalizer
+
+
 def localize_log(
     log: ScanLog,
     map_points: FloatArray,
@@ -258,12 +356,18 @@ def localize_log(
     global_search: bool = False,
     min_inlier_ratio: float = 0.5,
     recent_scans: int = RECENT_SCANS,
-) -> tuple[list[LaserScan], FloatArray, MapLocalizer, list[LocalizedScan]]:
+    local_slam: bool = True,
+) -> tuple[list[LaserScan], FloatArray, Localizer, list[LocalizedScan]]:
     """Localize every scan of ``log`` on ``map_points``: the scans used, their poses (M, 3),
-    the localizer (its counters) and the per-scan results."""
-    loc = MapLocalizer(
-        map_points, config, initial_pose, global_search, min_inlier_ratio, recent_scans
-    )
+    the localizer (its counters) and the per-scan results. ``local_slam``: the
+    :class:`AnchoredLocalizer` (``recent_scans`` unused), else the :class:`MapLocalizer`."""
+    loc: Localizer
+    if local_slam:
+        loc = AnchoredLocalizer(map_points, config, initial_pose, global_search, min_inlier_ratio)
+    else:
+        loc = MapLocalizer(
+            map_points, config, initial_pose, global_search, min_inlier_ratio, recent_scans
+        )
     used: list[LaserScan] = []
     results: list[LocalizedScan] = []
     for scan in log.scans:
@@ -275,10 +379,10 @@ def localize_log(
     return used, poses, loc, results
 
 
-def localization_metrics(results: list[LocalizedScan], loc: MapLocalizer) -> dict[str, Any]:
+def localization_metrics(results: list[LocalizedScan], loc: Localizer) -> dict[str, Any]:
     """The localization fields of ``metrics.json``."""
     ratios = np.array([r.inlier_ratio for r in results])
-    return {
+    out: dict[str, Any] = {
         "localization_inlier_ratio_mean": float(ratios.mean()) if len(ratios) else 0.0,
         "localization_inlier_ratio_min": float(ratios.min()) if len(ratios) else 0.0,
         "localization_poor_matches": loc.counters["n_poor_matches"],
@@ -287,7 +391,17 @@ def localization_metrics(results: list[LocalizedScan], loc: MapLocalizer) -> dic
         "localization_global_search": bool(loc.global_search),
         "localization_prediction_kept": loc.counters["n_prediction_kept"],
         "localization_recent_scans": int(loc.recent_scans),
+        "localization_local_slam": isinstance(loc, AnchoredLocalizer),
     }
+    if isinstance(loc, AnchoredLocalizer):
+        slam = loc.slam
+        out.update(
+            localization_anchors=loc.counters["n_anchors"],
+            localization_anchors_rejected=loc.counters["n_anchors_rejected"],
+            localization_keyframes_in_memory=0 if slam is None else len(slam.keyframes),
+            localization_loop_closures=0 if slam is None else slam.counters["n_loop_closures"],
+        )
+    return out
 
 
 def write_localization_outputs(
@@ -295,9 +409,11 @@ def write_localization_outputs(
     trajectory: Trajectory2D,
     metrics: dict[str, Any],
     reference: Trajectory2D | None = None,
+    online: Trajectory2D | None = None,
 ) -> dict[str, Path]:
-    """Write trajectory.tum, with a ``reference`` groundtruth.tum, and metrics.json into
-    ``out_dir`` (the map is the saved one: no map file is written)."""
+    """Write trajectory.tum (the final poses), trajectory_online.tum (the ``online`` ones, when
+    they differ), with a ``reference`` groundtruth.tum, and metrics.json into ``out_dir`` (the
+    map is the saved one: no map file is written)."""
     from adaptive_slam.atomic import write_json
     from adaptive_slam.geometry.trajectory import write_tum
     from adaptive_slam.slam2d.run import groundtruth_on_trajectory
@@ -305,6 +421,9 @@ def write_localization_outputs(
     out = Path(out_dir)
     paths = {"trajectory": out / "trajectory.tum", "metrics": out / "metrics.json"}
     write_tum(paths["trajectory"], trajectory)
+    if online is not None and online is not trajectory:
+        paths["online"] = out / "trajectory_online.tum"
+        write_tum(paths["online"], online)
     if reference is not None:
         truth = groundtruth_on_trajectory(reference, trajectory)
         metrics["groundtruth_poses"] = len(truth)
@@ -326,19 +445,33 @@ def run_localization(
     global_search: bool = False,
     min_inlier_ratio: float = 0.5,
     recent_scans: int = RECENT_SCANS,
-) -> tuple[Trajectory2D, dict[str, Any]]:
-    """Localize ``log`` on ``map_points``; its trajectory (on the scans' time base, as the
-    SLAM's) and the metrics record (with ATE/RPE against ``reference``)."""
+    local_slam: bool = True,
+) -> tuple[Trajectory2D, dict[str, Any], Trajectory2D]:
+    """Localize ``log`` on ``map_points``: its final trajectory (on the scans' time base, as the
+    SLAM's: with ``local_slam`` each scan at its keyframe's optimised pose, as the graph stood
+    after the last scan; else the online one), the metrics record (with ATE/RPE against
+    ``reference``, of the final and ``online_*`` of the online trajectory) and the online
+    trajectory (each scan's pose when it was localized)."""
     from adaptive_slam.datasets.log import scan_times
     from adaptive_slam.slam2d.run import _trajectory_metrics, resolve_odometry
 
     config = resolve_odometry(config, log)
     start = time.perf_counter()
     used, poses, loc, results = localize_log(
-        log, map_points, config, initial_pose, global_search, min_inlier_ratio, recent_scans
+        log,
+        map_points,
+        config,
+        initial_pose,
+        global_search,
+        min_inlier_ratio,
+        recent_scans,
+        local_slam,
     )
     seconds = time.perf_counter() - start
-    trajectory = Trajectory2D(scan_times(used), poses)
+    online = Trajectory2D(scan_times(used), poses)
+    trajectory = online
+    if isinstance(loc, AnchoredLocalizer) and loc.slam is not None:
+        trajectory = loc.slam.trajectory()
     metrics: dict[str, Any] = {
         "log": str(log.path),
         "mode": "localize",
@@ -357,4 +490,8 @@ def run_localization(
     }
     if reference is not None and len(trajectory) >= 3:
         metrics.update(_trajectory_metrics(reference, trajectory))
-    return trajectory, metrics
+        if trajectory is not online:
+            metrics.update(
+                {f"online_{k}": v for k, v in _trajectory_metrics(reference, online).items()}
+            )
+    return trajectory, metrics, online

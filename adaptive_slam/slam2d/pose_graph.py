@@ -80,8 +80,16 @@ def _key(i: int) -> int:
 class PoseGraph2D:
     """Incremental SE(2) pose graph: add nodes with odometry edges, add loop edges, read poses."""
 
-    def __init__(self, config: PoseGraphConfig | None = None) -> None:
+    def __init__(
+        self, config: PoseGraphConfig | None = None, first_prior_sigmas: FloatArray | None = None
+    ) -> None:
         self.config = config or PoseGraphConfig()
+        # the first node's prior: pinned (the map frame is the first keyframe's) unless given
+        self._first_sigmas = (
+            np.array([1e-6, 1e-6, 1e-8])
+            if first_prior_sigmas is None
+            else np.asarray(first_prior_sigmas, dtype=float).reshape(3)
+        )
         params = gtsam.ISAM2Params()
         params.relinearizeSkip = self.config.relinearize_skip
         self._isam = gtsam.ISAM2(params)
@@ -130,7 +138,7 @@ class PoseGraph2D:
             raise ValueError("odometry is required for every node after the first")
         self._values.insert(_key(i), gtsam.Pose2(*initial))
         if i == 0:
-            prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-6, 1e-6, 1e-8]))
+            prior = gtsam.noiseModel.Diagonal.Sigmas(self._first_sigmas)
             self._graph.add(gtsam.PriorFactorPose2(_key(0), gtsam.Pose2(*initial), prior))
         else:
             assert odometry is not None
@@ -182,6 +190,18 @@ class PoseGraph2D:
             raise ValueError("a wheel-odometry edge needs two nodes")
         noise = gtsam.noiseModel.Diagonal.Sigmas(self.config.wheel_sigmas(delta))
         self._graph.add(gtsam.BetweenFactorPose2(_key(i - 1), _key(i), gtsam.Pose2(*delta), noise))
+
+    def add_prior(self, i: int, pose: FloatArray, information: FloatArray) -> None:
+        """Constrain node i to the absolute ``pose`` [x, y, θ] with the 3×3 ``information``
+        (in the node's frame, as GTSAM's ``Pose2`` tangent [x, y, θ]) under the loop closures'
+        Cauchy kernel: a match against a fixed map (localization on a saved map). Every node is
+        read back at the next :meth:`optimize`, as after a loop edge."""
+        noise = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Cauchy.Create(self.config.loop_cauchy_k),
+            gtsam.noiseModel.Gaussian.Information(np.asarray(information, dtype=float)),
+        )
+        self._graph.add(gtsam.PriorFactorPose2(_key(i), gtsam.Pose2(*pose), noise))
+        self._loop_pending = True
 
     def add_loop(self, i: int, j: int, relative: FloatArray) -> None:
         """Constrain node j's pose in node i's frame to ``relative`` [x, y, θ]."""

@@ -17,6 +17,7 @@ their graph nodes, the local and global map) and the
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -37,6 +38,8 @@ from adaptive_slam.slam2d.pose_graph import PoseGraph2D
 from adaptive_slam.slam2d.tracking import Tracker, translation_shape
 
 FloatArray = NDArray[np.float64]
+#: ``Slam2D``'s keyframe hook: (keyframe id, filtered points, tracked pose) -> None.
+Anchor = Callable[[int, FloatArray, FloatArray], None]
 
 __all__ = ["PARAM_SPACE", "Keyframe", "Slam2D", "TrackedScan"]
 
@@ -81,9 +84,22 @@ class Slam2D:
     score_dim = 3
     pose_dim = 3
 
-    def __init__(self, config: Slam2DConfig | None = None) -> None:
+    def __init__(
+        self,
+        config: Slam2DConfig | None = None,
+        origin: FloatArray | None = None,
+        origin_sigmas: FloatArray | None = None,
+        anchor: Anchor | None = None,
+    ) -> None:
+        """``origin``: the first scan's pose (default zero: the SLAM's frame is the first
+        scan's), held by a prior with ``origin_sigmas`` (default: pinned). ``anchor``, when
+        given, is called with each new keyframe's id, filtered points and tracked pose before
+        the graph is optimised, and may add absolute constraints (``graph.add_prior``): how
+        localization on a saved map ties this SLAM to the map's frame."""
         config = config or Slam2DConfig()
-        self.graph = PoseGraph2D(config.pose_graph)
+        self.origin = np.zeros(3) if origin is None else np.asarray(origin, dtype=float).copy()
+        self.anchor = anchor
+        self.graph = PoseGraph2D(config.pose_graph, first_prior_sigmas=origin_sigmas)
         self.counters = {
             "n_scans": 0,
             "n_skipped_scans": 0,
@@ -107,6 +123,7 @@ class Slam2D:
         }
         self.map = KeyframeMap(config, self.graph)
         self.tracker = Tracker(config, self.map, self.counters)
+        self.tracker.last_pose = self.origin.copy()
         self.loops = LoopCloser(config, self.map, self.counters)
         self._config = config
         self._pending: TrackedScan | None = None
@@ -203,7 +220,8 @@ class Slam2D:
             self.counters["n_scans"] += 1
             tracker.last_odom = None if scan.odometry is None else np.asarray(scan.odometry)
             stats.update(tracker.schema_stats(points, None))
-            pending = TrackedScan(scan, points, zero, zero, True, stats, {}, 0.0, first=True)
+            origin = self.origin.copy()
+            pending = TrackedScan(scan, points, origin, zero, True, stats, {}, 0.0, first=True)
         else:
             self.counters["n_scans"] += 1
             prediction = tracker.predict(scan)
@@ -247,13 +265,13 @@ class Slam2D:
         start = time.perf_counter()
         points, scan, stats = tracked.points, tracked.scan, tracked.stats
         if tracked.first:
-            self._add_keyframe(points, scan, np.zeros(3), loop)
+            self._add_keyframe(points, scan, self.origin.copy(), loop)
             self.tracker.prev_points = TargetCloud(
                 points, self.config.tracking.icp.normal_neighbours
             )
             elapsed = tracked.elapsed_ms + 1e3 * (time.perf_counter() - start)
             stats.update(time_ms=elapsed, is_keyframe=True)
-            return StepResult(np.zeros(3), stats)
+            return StepResult(self.tracker.last_pose.copy(), stats)
         pose = tracked.pose
         closed = False
         is_keyframe = tracked.keyframe_rule if keyframe is None else bool(keyframe)
@@ -338,6 +356,8 @@ class Slam2D:
         wheel = self._wheel_motion(previous, scan, odometry)
         if wheel is not None:
             self.graph.add_wheel_odometry(wheel)
+        if self.anchor is not None:
+            self.anchor(kf, points, pose)
         lc = self.config.loop_closure
         searching = loop is not None or self.config.loop_closure_enabled
         closed = self.loops.try_close(kf, loop) if searching else False
