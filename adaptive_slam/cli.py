@@ -249,6 +249,7 @@ def _localize_on_map(cfg: Any) -> int:
             min_inlier_ratio=cfg.localization.min_inlier_ratio,
             recent_scans=cfg.localization.recent_scans,
             local_slam=cfg.localization.local_slam,
+            anchor_sigmas=cfg.localization.anchor_sigmas,
         )
         _check_processed(metrics, cfg)
         with outputs.writing() as staging:

@@ -4,15 +4,19 @@ For each raw log (``../shared/data/raw2d/``: real scans, real wheel odometry) th
 its scans is mapped with ``adaptive-slam slam2d``'s defaults (scan-to-map, loop closure, the
 odometry on) and the map written as the command writes it (``map.npy`` in a temporary folder,
 read back with ``read_saved_map``, as ``--localize-on DIR`` does); the second half is then
-localized on that map (no map update, no keyframes), starting from the mapping run's last pose
+localized on that map (the saved map unchanged), starting from the mapping run's last pose
 — the robot drives on, where it was. The localized half is scored on the published relations
-(Kümmerle et al. 2009) whose two scans both lie in it, next to the SLAM of the whole log on the
-same relations (what mapping the second half as well gives). Optionally a kidnapped start:
-the localizer is given the map origin and must find itself with ``global_search``.
+(Kümmerle et al. 2009) whose two scans both lie in it — its final trajectory (what
+``trajectory.tum`` holds) and its online one — next to the SLAM of the whole log on the same
+relations (what mapping the second half together with the first gives) and the SLAM of the
+localized half alone (the same scans without the map). ``--reverse`` maps the second half and
+localizes the first, from its pose in the mapped half's frame by the whole-log SLAM; with
+``--kidnapped`` the localizer is given the map origin and must find itself with
+``global_search``.
 
 Usage::
 
-    python benchmarks/localize_halves.py [--logs intel fr079 aces] [--kidnapped]
+    python benchmarks/localize_halves.py [--logs intel fr079 aces] [--reverse] [--kidnapped]
         [--json outputs/localize_halves.json] [key=value ...]
 """
 
@@ -44,7 +48,9 @@ class HalfResult:
     localized: dict[str, float]
     online: dict[str, float]
     whole_slam: dict[str, float]
+    half_slam: dict[str, float]
     inlier_ratio_min: float
+    inlier_ratio_mean: float
     kept_prediction: int
     correlative_used: int
     seconds_map: float
@@ -119,6 +125,7 @@ def run_log(name: str, overrides: list[str], kidnapped: bool, reverse: bool = Fa
         min_inlier_ratio=cfg.localization.min_inlier_ratio,
         recent_scans=cfg.localization.recent_scans,
         local_slam=cfg.localization.local_slam,
+        anchor_sigmas=cfg.localization.anchor_sigmas,
     )
     seconds_loc = time.perf_counter() - start
     online = relations_metric(on_scan_clock(used, poses), t1, t2, delta)
@@ -128,9 +135,17 @@ def run_log(name: str, overrides: list[str], kidnapped: bool, reverse: bool = Fa
     if isinstance(loc, AnchoredLocalizer) and loc.slam is not None:
         final = relations_metric(loc.slam.trajectory(), t1, t2, delta)
 
-    whole_rel = {
-        k[len("relations_") :]: v for k, v in whole.metrics.items() if k.startswith("relations_")
-    }
+    # the SLAM of the localized half alone: the same scans without the saved map
+    alone = run_slam2d(second, config, progress=False, relations=Relations(t1, t2, delta))
+
+    def rel_of(run: Any) -> dict[str, float]:
+        return {
+            k[len("relations_") :]: float(v)
+            for k, v in run.metrics.items()
+            if k.startswith("relations_") and k != "relations_source"
+        }
+
+    whole_rel, alone_rel = rel_of(whole), rel_of(alone)
     ratios = np.array([r.inlier_ratio for r in results], dtype=float)
     return HalfResult(
         log=name,
@@ -140,8 +155,10 @@ def run_log(name: str, overrides: list[str], kidnapped: bool, reverse: bool = Fa
         map_points=int(len(map_points)),
         localized=_stats(final),
         online=_stats(online),
-        whole_slam={k: float(whole_rel[k]) for k in _KEYS},
+        whole_slam={k: whole_rel[k] for k in _KEYS},
+        half_slam={k: alone_rel[k] for k in _KEYS},
         inlier_ratio_min=float(np.nanmin(ratios)) if len(ratios) else float("nan"),
+        inlier_ratio_mean=float(np.nanmean(ratios)) if len(ratios) else float("nan"),
         kept_prediction=int(loc.counters["n_prediction_kept"]),
         correlative_used=int(loc.counters["n_correlative_used"]),
         seconds_map=seconds_map,
@@ -178,18 +195,21 @@ def main(argv: list[str] | None = None) -> int:
     print(
         "| log | mapped scans | localized scans | relations in the 2nd half "
         "| localized: trans mean ± std [m] | rot mean [°] | online: trans mean ± std [m] "
-        "| SLAM of the whole log, same relations [m] | rot mean [°] | min inlier ratio "
+        "| SLAM of the whole log, same relations [m] | rot mean [°] "
+        "| SLAM of the localized half alone [m] | inlier ratio on the map, mean / min "
         "| scans kept at odometry | correlative searches | localize scans/s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        a, b, o = r.localized, r.whole_slam, r.online
+        a, b, o, h = r.localized, r.whole_slam, r.online, r.half_slam
         print(
             f"| {r.log} | {r.n_map_scans} | {r.n_localized_scans} | {int(a['n_relations'])} "
             f"| {a['trans_mean_m']:.3f} ± {a['trans_std_m']:.3f} | {a['rot_mean_deg']:.2f} "
             f"| {o['trans_mean_m']:.3f} ± {o['trans_std_m']:.3f} "
             f"| {b['trans_mean_m']:.3f} ± {b['trans_std_m']:.3f} | {b['rot_mean_deg']:.2f} "
-            f"| {r.inlier_ratio_min:.2f} | {r.kept_prediction} | {r.correlative_used} "
+            f"| {h['trans_mean_m']:.3f} ± {h['trans_std_m']:.3f} "
+            f"| {r.inlier_ratio_mean:.3f} / {r.inlier_ratio_min:.2f} "
+            f"| {r.kept_prediction} | {r.correlative_used} "
             f"| {r.n_localized_scans / r.seconds_localize:.0f} |"
         )
     if args.json is not None:

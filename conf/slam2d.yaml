@@ -27,6 +27,8 @@ localization:           # --localize-on DIR: track the log on DIR/map.npy (no ma
   global_search: false  # true: the start is unknown (kidnapped robot), searched over the whole map
   min_inlier_ratio: 0.5  # a keyframe (a scan) matching the map worse is not anchored (keeps its prediction)
   local_slam: true      # the SLAM in the map's frame, keyframes anchored to the map; false: scan-by-scan ICP
+  anchor_sigma_xy_m: 0.5       # a keyframe's anchor on the map: standard deviations (local_slam)
+  anchor_sigma_theta_rad: 0.1
 slam:
   scan_filter:
     min_range_m: 0.1

@@ -230,8 +230,16 @@ def test_recent_scans_join_the_target_and_never_the_saved_map(map_dir: Path) -> 
     assert alone._with_recent is None
 
 
-def test_recent_scans_must_not_be_negative(
-    map_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+@pytest.mark.parametrize(
+    "override",
+    [
+        "localization.recent_scans=-1",
+        "localization.anchor_sigma_xy_m=0",
+        "localization.anchor_sigma_theta_rad=-0.1",
+    ],
+)
+def test_bad_localization_settings_are_one_line_before_any_work(
+    map_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], override: str
 ) -> None:
     argv = [
         "slam2d",
@@ -242,8 +250,8 @@ def test_recent_scans_must_not_be_negative(
         "--out",
         str(tmp_path / "x"),
     ]
-    assert main([*argv, "--no-progress", "localization.recent_scans=-1"]) == 2
-    assert "localization.recent_scans" in one_line(capsys)
+    assert main([*argv, "--no-progress", override]) == 2
+    assert override.split("=")[0] in one_line(capsys)
     assert not (tmp_path / "x").exists()
 
 
@@ -251,8 +259,10 @@ def test_local_slam_anchor_pulls_the_keyframe_onto_the_map_and_skips_what_it_lac
     map_dir: Path,
 ) -> None:
     """The anchor of a keyframe is its scan's ICP match on the saved map: a keyframe tracked
-    0.15 m off is pulled back to where the scan fits the map; a scan that sees nothing of the
-    map (a 0.7 m ring) adds no prior and is counted."""
+    0.15 m off (and tied there by a 0.05 m odometry edge) is pulled back towards where the scan
+    fits the map — most of the way with anchors as tight as that edge, less with the default
+    loose ones; a scan that sees nothing of the map (a 0.7 m ring) adds no prior and is
+    counted."""
     from adaptive_slam.datasets import LaserScan
     from adaptive_slam.slam2d.filters import scan_to_points
     from adaptive_slam.slam2d.localize_map import AnchoredLocalizer
@@ -262,19 +272,24 @@ def test_local_slam_anchor_pulls_the_keyframe_onto_the_map_and_skips_what_it_lac
     to_map = se2.inverse(mapping.ground_truth.poses[0])
     truth = se2.compose(to_map, drive.ground_truth.poses[SKIP])
     config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
-    loc = AnchoredLocalizer(read_saved_map(map_dir), config, truth)
-    first = loc.step(drive.scans[SKIP])
-    assert first is not None and loc.slam is not None
-    assert loc.counters["n_anchors"] == 1
-    # a second keyframe, committed 0.15 m off, then anchored
-    points, _ = scan_to_points(drive.scans[SKIP], config.scan_filter)
-    off = se2.compose(first.pose, np.array([0.15, 0.0, 0.0]))
-    graph = loc.slam.graph
-    graph.add_node(off, se2.between(graph.poses[0], off))
-    loc._anchor(1, points, off)
-    poses = graph.optimize(extra_iterations=2)
-    assert loc.counters["n_anchors"] == 2
-    assert np.hypot(*(poses[1] - first.pose)[:2]) < 0.08  # pulled most of the way back
+    left = {}
+    for sigmas in ((0.05, 0.01), None):
+        kwargs = {} if sigmas is None else {"anchor_sigmas": sigmas}
+        loc = AnchoredLocalizer(read_saved_map(map_dir), config, truth, **kwargs)
+        first = loc.step(drive.scans[SKIP])
+        assert first is not None and loc.slam is not None
+        assert loc.counters["n_anchors"] == 1
+        # a second keyframe, committed 0.15 m off, then anchored
+        points, _ = scan_to_points(drive.scans[SKIP], config.scan_filter)
+        off = se2.compose(first.pose, np.array([0.15, 0.0, 0.0]))
+        graph = loc.slam.graph
+        graph.add_node(off, se2.between(graph.poses[0], off))
+        loc._anchor(1, points, off)
+        poses = graph.optimize(extra_iterations=2)
+        assert loc.counters["n_anchors"] == 2
+        left[sigmas is None] = float(np.hypot(*(poses[1] - first.pose)[:2]))
+    assert left[False] < 0.08  # tight anchors: pulled most of the way back
+    assert left[False] < left[True] < 0.15  # the default's: part of the way
     angles = np.linspace(-np.pi, np.pi, 360, endpoint=False)
     ring = LaserScan(np.full(360, 0.7), angles, 0.0)
     ring_points, _ = scan_to_points(ring, config.scan_filter)

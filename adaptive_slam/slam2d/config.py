@@ -280,6 +280,8 @@ class Slam2DConfig:
     initial_theta_rad=FINITE,
     min_inlier_ratio=UNIT,
     recent_scans=NON_NEGATIVE,
+    anchor_sigma_xy_m=POSITIVE,
+    anchor_sigma_theta_rad=POSITIVE,
 )
 @dataclass(frozen=True)
 class LocalizationConfig:
@@ -293,8 +295,14 @@ class LocalizationConfig:
     scan to the map together with the last ``recent_scans`` localized scans (0: the map alone).
     With ``local_slam`` (the default) the log instead runs through the SLAM in the map's frame,
     its keyframes (in memory only) anchored to the saved map by prior factors wherever at least
-    ``min_inlier_ratio`` of a keyframe's points match it (``recent_scans`` unused). See
+    ``min_inlier_ratio`` of a keyframe's points match it, with standard deviations
+    ``anchor_sigma_xy_m`` / ``anchor_sigma_theta_rad`` (``recent_scans`` unused). See
     :mod:`adaptive_slam.slam2d.localize_map`."""
+
+    @property
+    def anchor_sigmas(self) -> tuple[float, float]:
+        """(``anchor_sigma_xy_m``, ``anchor_sigma_theta_rad``)."""
+        return (self.anchor_sigma_xy_m, self.anchor_sigma_theta_rad)
 
     map: str | None = None
     initial_x_m: float = 0.0
@@ -304,6 +312,8 @@ class LocalizationConfig:
     min_inlier_ratio: float = 0.5
     recent_scans: int = RECENT_SCANS
     local_slam: bool = True
+    anchor_sigma_xy_m: float = 0.5
+    anchor_sigma_theta_rad: float = 0.1
 
     @property
     def initial_pose(self) -> np.ndarray:

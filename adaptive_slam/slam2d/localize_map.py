@@ -263,6 +263,9 @@ class MapLocalizer:
 #: Standard deviations [x, y, θ] of the prior on a local-SLAM localizer's first keyframe, at the
 #: pose the first scan's search found: loose, the map anchors fix the frame.
 ORIGIN_SIGMAS = (1.0, 1.0, 0.3)
+#: Default standard deviations [m, rad] of a keyframe's anchor on the saved map
+#: (``localization.anchor_sigma_xy_m`` / ``anchor_sigma_theta_rad``).
+ANCHOR_SIGMAS = (0.5, 0.1)
 
 
 class AnchoredLocalizer:
@@ -273,10 +276,15 @@ class AnchoredLocalizer:
     first scan's search (or the global search) put it, and each keyframe's scan is aligned to the
     saved map by ICP from its tracked pose; where at least ``min_inlier_ratio`` of its points lie
     on the map, that pose becomes a prior factor on the keyframe's graph node (the match's
-    translational information shape, the loop-closure sigmas and Cauchy kernel). The pose graph
-    thus keeps the local chain consistent where the saved map is out of view and pulls it onto
-    the map wherever the map is in view. The keyframes live in memory only: the saved map is
-    never changed. Poses are the online ones (what the robot knows at each scan)."""
+    translational information shape, ``anchor_sigmas``, the loop closures' Cauchy kernel). The
+    pose graph thus keeps the local chain consistent where the saved map is out of view and
+    pulls it onto the map wherever the map is in view. The keyframes live in memory only: the
+    saved map is never changed. Poses are the online ones (what the robot knows at each scan).
+
+    ``anchor_sigmas`` [m, rad] are the anchors' standard deviations (translation along the
+    match's best-constrained direction, rotation): loose (:data:`ANCHOR_SIGMAS`), since every
+    keyframe gets one and the saved map has its own distortions — the chain should follow the
+    map's frame, not each keyframe's match of it (BENCHMARKS §3, session 14)."""
 
     def __init__(
         self,
@@ -285,10 +293,12 @@ class AnchoredLocalizer:
         initial_pose: FloatArray,
         global_search: bool = False,
         min_inlier_ratio: float = 0.5,
+        anchor_sigmas: tuple[float, float] = ANCHOR_SIGMAS,
     ) -> None:
         self.map_points = map_points
         self.config = config
         self.min_inlier_ratio = min_inlier_ratio
+        self.anchor_sigmas = anchor_sigmas
         self.global_search = global_search
         self.recent_scans = 0
         # the first scan's search: the map-only localizer's, from the initial pose or global
@@ -336,10 +346,9 @@ class AnchoredLocalizer:
             self.counters["n_anchors_rejected"] += 1  # it sees mostly what the map lacks
             return
         shape = translation_shape(icp, t.min_information_ratio)
-        pg = self.config.pose_graph
         info = np.zeros((3, 3))
-        info[:2, :2] = (np.eye(2) if shape is None else shape) / pg.loop_sigma_xy_m**2
-        info[2, 2] = 1.0 / pg.loop_sigma_theta_rad**2
+        info[:2, :2] = (np.eye(2) if shape is None else shape) / self.anchor_sigmas[0] ** 2
+        info[2, 2] = 1.0 / self.anchor_sigmas[1] ** 2
         assert self.slam is not None
         self.slam.graph.add_prior(kf, matched, info)
         self.counters["n_anchors"] += 1
@@ -357,13 +366,16 @@ def localize_log(
     min_inlier_ratio: float = 0.5,
     recent_scans: int = RECENT_SCANS,
     local_slam: bool = True,
+    anchor_sigmas: tuple[float, float] = ANCHOR_SIGMAS,
 ) -> tuple[list[LaserScan], FloatArray, Localizer, list[LocalizedScan]]:
     """Localize every scan of ``log`` on ``map_points``: the scans used, their poses (M, 3),
     the localizer (its counters) and the per-scan results. ``local_slam``: the
     :class:`AnchoredLocalizer` (``recent_scans`` unused), else the :class:`MapLocalizer`."""
     loc: Localizer
     if local_slam:
-        loc = AnchoredLocalizer(map_points, config, initial_pose, global_search, min_inlier_ratio)
+        loc = AnchoredLocalizer(
+            map_points, config, initial_pose, global_search, min_inlier_ratio, anchor_sigmas
+        )
     else:
         loc = MapLocalizer(
             map_points, config, initial_pose, global_search, min_inlier_ratio, recent_scans
@@ -446,6 +458,7 @@ def run_localization(
     min_inlier_ratio: float = 0.5,
     recent_scans: int = RECENT_SCANS,
     local_slam: bool = True,
+    anchor_sigmas: tuple[float, float] = ANCHOR_SIGMAS,
 ) -> tuple[Trajectory2D, dict[str, Any], Trajectory2D]:
     """Localize ``log`` on ``map_points``: its final trajectory (on the scans' time base, as the
     SLAM's: with ``local_slam`` each scan at its keyframe's optimised pose, as the graph stood
@@ -466,6 +479,7 @@ def run_localization(
         min_inlier_ratio,
         recent_scans,
         local_slam,
+        anchor_sigmas,
     )
     seconds = time.perf_counter() - start
     online = Trajectory2D(scan_times(used), poses)
