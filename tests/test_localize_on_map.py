@@ -15,11 +15,23 @@ import pytest
 from adaptive_slam.cli import main
 from adaptive_slam.datasets import ScanLog
 from adaptive_slam.geometry import se2
-from adaptive_slam.sim import make_room, simulate_run
+from adaptive_slam.sim import SimulatedRun, make_room, simulate_run
 from adaptive_slam.slam2d.config import Slam2DConfig
 from adaptive_slam.slam2d.localize_map import read_saved_map, run_localization
 
 SKIP = 25  # the localized drive starts this many scans into the route
+#: the SLAM's defaults with the simulated odometry predicting each scan
+ODOMETRY = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
+
+
+def second_drive() -> tuple[SimulatedRun, np.ndarray]:
+    """The drive to localize (``sim:room`` with seed 3: same room, other noise) and its true
+    poses in the map's frame (the first scan of the run ``map_dir`` was made from, seed 0)."""
+    mapping = simulate_run(make_room(0), seed=0)
+    drive = simulate_run(make_room(0), seed=3)
+    to_map = se2.inverse(mapping.ground_truth.poses[0])
+    truth = se2.compose_many(np.repeat(to_map[None], len(drive), 0), drive.ground_truth.poses)
+    return drive, truth
 
 
 @pytest.fixture(scope="module")
@@ -39,16 +51,12 @@ def test_a_second_drive_is_tracked_in_the_map_frame_from_a_wrong_start(
 ) -> None:
     """Both localizers: the local SLAM anchored to the map (the default) and the scan-by-scan
     ICP on the map."""
-    mapping = simulate_run(make_room(0), seed=0)  # the run map_dir was made from (sim:room)
-    drive = simulate_run(make_room(0), seed=3)  # same room, other noise
-    to_map = se2.inverse(mapping.ground_truth.poses[0])  # the map frame: its first scan's
-    truth = se2.compose_many(np.repeat(to_map[None], len(drive), 0), drive.ground_truth.poses)
+    drive, truth = second_drive()
     log = ScanLog(drive.scans[SKIP:], Path("sim:room seed 3"))
     start = se2.compose(truth[SKIP], np.array([0.25, -0.2, 0.1]))  # 0.32 m, 5.7° off
-    config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
     before = files(map_dir)
     trajectory, metrics, _ = run_localization(
-        log, read_saved_map(map_dir), config, start, local_slam=local_slam
+        log, read_saved_map(map_dir), ODOMETRY, start, local_slam=local_slam
     )
     assert files(map_dir) == before  # the saved map is only read
     assert len(trajectory) == len(log) == metrics["n_scans"]
@@ -68,10 +76,8 @@ def test_a_second_drive_is_tracked_in_the_map_frame_from_a_wrong_start(
 def test_without_the_search_the_wrong_start_would_stay(map_dir: Path) -> None:
     """The same start with ICP alone (a zero correlative window) does not recover: the search
     is what the first scan needs."""
-    mapping = simulate_run(make_room(0), seed=0)
-    drive = simulate_run(make_room(0), seed=3)
-    to_map = se2.inverse(mapping.ground_truth.poses[0])
-    truth0 = se2.compose(to_map, drive.ground_truth.poses[SKIP])
+    drive, truth = second_drive()
+    truth0 = truth[SKIP]
     start = se2.compose(truth0, np.array([0.0, 0.0, 0.6]))  # 34°: beyond ICP's basin
     base = Slam2DConfig()
     log = ScanLog(drive.scans[SKIP : SKIP + 5], Path("sim"))
@@ -148,13 +154,10 @@ def test_out_must_not_be_the_map_folder(map_dir: Path, capsys: pytest.CaptureFix
 
 @pytest.mark.parametrize("local_slam", [True, False])
 def test_kidnapped_start_is_found_by_the_global_search(map_dir: Path, local_slam: bool) -> None:
-    mapping = simulate_run(make_room(0), seed=0)
-    drive = simulate_run(make_room(0), seed=3)
-    to_map = se2.inverse(mapping.ground_truth.poses[0])
-    truth = se2.compose_many(np.repeat(to_map[None], len(drive), 0), drive.ground_truth.poses)
+    drive, truth = second_drive()
     start = SKIP + 30  # across the room from the mapping run's start
     log = ScanLog(drive.scans[start : start + 10], Path("sim"))
-    config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
+    config = ODOMETRY
     unknown = np.array([0.0, 0.0, 0.0])
     assert np.hypot(*se2.between(unknown, truth[start])[:2]) > 2.0  # far beyond the window
     points = read_saved_map(map_dir)
@@ -174,14 +177,12 @@ def test_a_scan_that_sees_mostly_what_the_map_lacks_keeps_its_odometry_predictio
     from adaptive_slam.datasets import LaserScan
     from adaptive_slam.slam2d.localize_map import MapLocalizer
 
-    mapping = simulate_run(make_room(0), seed=0)
-    drive = simulate_run(make_room(0), seed=3)
-    to_map = se2.inverse(mapping.ground_truth.poses[0])
+    drive, truth = second_drive()
     first, second = drive.scans[SKIP], drive.scans[SKIP + 1]
     angles = np.linspace(-np.pi, np.pi, 360, endpoint=False)
     ring = LaserScan(np.full(360, 0.7), angles, second.timestamp, odometry=second.odometry)
-    config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
-    start = se2.compose(to_map, drive.ground_truth.poses[SKIP])
+    config = ODOMETRY
+    start = truth[SKIP]
     poses = {}
     for floor in (0.5, 0.0):
         loc = MapLocalizer(read_saved_map(map_dir), config, start, min_inlier_ratio=floor)
@@ -203,11 +204,9 @@ def test_recent_scans_join_the_target_and_never_the_saved_map(map_dir: Path) -> 
     from adaptive_slam.slam2d.filters import scan_to_points
     from adaptive_slam.slam2d.localize_map import MapLocalizer
 
-    mapping = simulate_run(make_room(0), seed=0)
-    drive = simulate_run(make_room(0), seed=3)
-    to_map = se2.inverse(mapping.ground_truth.poses[0])
-    start = se2.compose(to_map, drive.ground_truth.poses[SKIP])
-    config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
+    drive, truth = second_drive()
+    start = truth[SKIP]
+    config = ODOMETRY
     points = read_saved_map(map_dir)
     loc = MapLocalizer(points.copy(), config, start, recent_scans=3)
     sizes, poses = [], []
@@ -267,15 +266,12 @@ def test_local_slam_anchor_pulls_the_keyframe_onto_the_map_and_skips_what_it_lac
     from adaptive_slam.slam2d.filters import scan_to_points
     from adaptive_slam.slam2d.localize_map import AnchoredLocalizer
 
-    mapping = simulate_run(make_room(0), seed=0)
-    drive = simulate_run(make_room(0), seed=3)
-    to_map = se2.inverse(mapping.ground_truth.poses[0])
-    truth = se2.compose(to_map, drive.ground_truth.poses[SKIP])
-    config = replace(Slam2DConfig(), tracking=replace(Slam2DConfig().tracking, use_odometry=True))
+    drive, truth = second_drive()
+    config = ODOMETRY
     left = {}
     for sigmas in ((0.05, 0.01), None):
         kwargs = {} if sigmas is None else {"anchor_sigmas": sigmas}
-        loc = AnchoredLocalizer(read_saved_map(map_dir), config, truth, **kwargs)
+        loc = AnchoredLocalizer(read_saved_map(map_dir), config, truth[SKIP], **kwargs)
         first = loc.step(drive.scans[SKIP])
         assert first is not None and loc.slam is not None
         assert loc.counters["n_anchors"] == 1
