@@ -74,7 +74,7 @@ def run_log(name: str, overrides: list[str], kidnapped: bool, reverse: bool = Fa
     from adaptive_slam.geometry import se2
     from adaptive_slam.metrics import relations_metric
     from adaptive_slam.slam2d.config import Slam2DCommandConfig
-    from adaptive_slam.slam2d.localize_map import AnchoredLocalizer, localize_log, read_saved_map
+    from adaptive_slam.slam2d.localize_map import final_poses, localize_log, read_saved_map
     from adaptive_slam.slam2d.run import resolve_odometry, run_slam2d, write_outputs
 
     path = RAW / f"{name}.clf.gz"
@@ -131,9 +131,10 @@ def run_log(name: str, overrides: list[str], kidnapped: bool, reverse: bool = Fa
     online = relations_metric(on_scan_clock(used, poses), t1, t2, delta)
     # the final trajectory (what trajectory.tum holds): with the local SLAM, the scans at their
     # keyframes' optimised poses; the map-only localizer's is its online one
+    final_est = final_poses(loc)
     final = online
-    if isinstance(loc, AnchoredLocalizer) and loc.slam is not None:
-        final = relations_metric(loc.slam.trajectory(), t1, t2, delta)
+    if final_est is not None:
+        final = relations_metric(on_scan_clock(used, final_est), t1, t2, delta)
 
     # the SLAM of the localized half alone: the same scans without the saved map
     alone = run_slam2d(second, config, progress=False, relations=Relations(t1, t2, delta))

@@ -291,3 +291,18 @@ def test_local_slam_anchor_pulls_the_keyframe_onto_the_map_and_skips_what_it_lac
     ring_points, _ = scan_to_points(ring, config.scan_filter)
     loc._anchor(1, ring_points, poses[1])
     assert loc.counters["n_anchors"] == 2 and loc.counters["n_anchors_rejected"] == 1
+
+
+def test_final_and_online_trajectories_share_the_logs_time_base(map_dir: Path) -> None:
+    """A log whose timestamps go backwards (Intel's raw log has 631 such scans) is put on the
+    scan-index clock, as the SLAM's own trajectory is: the final (local-SLAM) trajectory too,
+    not the scans' raw timestamps."""
+    drive, truth = second_drive()
+    scans = list(drive.scans[SKIP : SKIP + 20])
+    scans[5] = replace(scans[5], timestamp=scans[3].timestamp)  # backwards
+    log = ScanLog(scans, Path("sim"))
+    final, _, online = run_localization(log, read_saved_map(map_dir), ODOMETRY, truth[SKIP])
+    indices = np.array([s.index for s in scans], dtype=float)
+    np.testing.assert_array_equal(online.timestamps, indices)
+    np.testing.assert_array_equal(final.timestamps, indices)
+    assert final is not online and len(final) == len(online) == 20

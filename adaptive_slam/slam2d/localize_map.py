@@ -357,6 +357,15 @@ class AnchoredLocalizer:
 Localizer = MapLocalizer | AnchoredLocalizer
 
 
+def final_poses(loc: Localizer) -> FloatArray | None:
+    """The final estimate (M, 3) of every localized scan, in the order localized: with the
+    local SLAM, each scan at its keyframe's optimised pose as the graph stands now; ``None``
+    for the scan-by-scan localizer, whose online poses are final."""
+    if not isinstance(loc, AnchoredLocalizer) or loc.slam is None:
+        return None
+    return loc.slam.trajectory().poses
+
+
 def localize_log(
     log: ScanLog,
     map_points: FloatArray,
@@ -483,9 +492,8 @@ def run_localization(
     )
     seconds = time.perf_counter() - start
     online = Trajectory2D(scan_times(used), poses)
-    trajectory = online
-    if isinstance(loc, AnchoredLocalizer) and loc.slam is not None:
-        trajectory = loc.slam.trajectory()
+    final = final_poses(loc)
+    trajectory = online if final is None else Trajectory2D(online.timestamps, final)
     metrics: dict[str, Any] = {
         "log": str(log.path),
         "mode": "localize",
