@@ -341,8 +341,10 @@ class AnchoredLocalizer:
             self.counters["n_anchor_failures"] += 1
             return
         matched = np.asarray(icp.transform, dtype=float)
-        dist, _ = self.target.nearest(se2.transform_points(matched, points))
-        if float(np.mean(dist <= t.inlier_distance_m)) < self.min_inlier_ratio:
+        nearest = icp.final_nearest  # the last iteration's query, when it was at the transform
+        if nearest is None:
+            nearest = self.target.nearest(se2.transform_points(matched, points))
+        if float(np.mean(nearest[0] <= t.inlier_distance_m)) < self.min_inlier_ratio:
             self.counters["n_anchors_rejected"] += 1  # it sees mostly what the map lacks
             return
         shape = translation_shape(icp, t.min_information_ratio)
