@@ -17,6 +17,7 @@ localizes the first, from its pose in the mapped half's frame by the whole-log S
 Usage::
 
     python benchmarks/localize_halves.py [--logs intel fr079 aces] [--reverse] [--kidnapped]
+        [--start-offset DX DY DTHETA]
         [--json outputs/localize_halves.json] [key=value ...]
 """
 
@@ -66,7 +67,13 @@ def _stats(rel: Any) -> dict[str, float]:
     return {k: float(d[k]) for k in _KEYS}
 
 
-def run_log(name: str, overrides: list[str], kidnapped: bool, reverse: bool = False) -> HalfResult:
+def run_log(
+    name: str,
+    overrides: list[str],
+    kidnapped: bool,
+    reverse: bool = False,
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> HalfResult:
     from adaptive_slam.cli import _compose, load_log
     from adaptive_slam.config_build import build_dataclass
     from adaptive_slam.datasets import Relations, ScanLog, read_relations
@@ -115,6 +122,8 @@ def run_log(name: str, overrides: list[str], kidnapped: bool, reverse: bool = Fa
         initial = se2.between(w[at[0]], w[at[1]])
     else:
         initial = mapping.trajectory.poses[-1]
+    if not kidnapped:  # --start-offset: the start moved in its own frame (sensitivity)
+        initial = se2.compose(initial, np.array(offset, dtype=float))
     start = time.perf_counter()
     used, poses, loc, results = localize_log(
         second,
@@ -179,6 +188,14 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="map the second half, localize the first (start from the whole-log SLAM's pose)",
     )
+    parser.add_argument(
+        "--start-offset",
+        type=float,
+        nargs=3,
+        default=(0.0, 0.0, 0.0),
+        metavar=("DX", "DY", "DTHETA"),
+        help="move the known start by [m, m, rad] in its own frame (not with --kidnapped)",
+    )
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("overrides", nargs="*", help="key=value of conf/slam2d.yaml")
     args = parser.parse_args(argv)
@@ -192,7 +209,10 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
-    rows = [run_log(name, args.overrides, args.kidnapped, args.reverse) for name in args.logs]
+    rows = [
+        run_log(name, args.overrides, args.kidnapped, args.reverse, tuple(args.start_offset))
+        for name in args.logs
+    ]
     print(
         "| log | mapped scans | localized scans | relations in the 2nd half "
         "| localized: trans mean ± std [m] | rot mean [°] | online: trans mean ± std [m] "
